@@ -1,0 +1,1 @@
+"""reachnav: robust visual-navigation supervision from Hamilton-Jacobi reachability."""

@@ -1,0 +1,93 @@
+"""The 4D car x' = v cos(phi) + dx, y' = v sin(phi) + dy, v' = a, phi' = w + dphi: limits and bounds."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+DT = 0.05  # simulation step (s)
+ROBOT_RADIUS = 0.18  # obstacles are dilated by this (m)
+
+
+@dataclass(frozen=True)
+class CarLimits:
+    """Control and state bounds: v in [0, v_max], |w| <= w_max, |a| <= a_max."""
+
+    v_max: float = 0.6
+    w_max: float = 1.1
+    a_max: float = 0.4
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """Worst-case disturbance: |(dx, dy)| <= xy (m/s, a disc) and |dphi| <= phi (rad/s)."""
+
+    xy: float = 0.05
+    phi: float = 0.15
+
+    @classmethod
+    def none(cls) -> Disturbance:
+        """No disturbance (the NoDstb baseline)."""
+        return cls(0.0, 0.0)
+
+    @property
+    def is_none(self) -> bool:
+        """True when both bounds are zero."""
+        return self.xy == 0.0 and self.phi == 0.0
+
+
+@numba.njit(cache=True)
+def step(state, v_cmd, w_cmd, dt, v_max, w_max, a_max):
+    """One Euler step of the car under speed and turn-rate commands, saturated at the limits.
+
+    The commanded speed is reached with acceleration clipped to a_max; the turn rate is clipped
+    to w_max. Returns the new (x, y, v, phi) and the applied (v, w).
+    """
+    x, y, v, phi = state[0], state[1], state[2], state[3]
+    target = min(max(v_cmd, 0.0), v_max)
+    dv = min(max(target - v, -a_max * dt), a_max * dt)
+    v_new = v + dv
+    w = min(max(w_cmd, -w_max), w_max)
+    out = np.empty(4)
+    out[0] = x + v_new * np.cos(phi) * dt
+    out[1] = y + v_new * np.sin(phi) * dt
+    out[2] = v_new
+    out[3] = wrap_angle(phi + w * dt)
+    return out, v_new, w
+
+
+@numba.njit(cache=True)
+def wrap_angle(a):
+    """Wrap an angle to [-pi, pi)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True)
+def rollout(state0, u_ref, x_ref, gains, n_steps, dt, v_max, w_max, a_max):
+    """Drive the car n_steps from state0 under u = u_ref[k] + gains[k] @ (x_ref[k] - (x, y, phi)).
+
+    u_ref is (K, 2) commands (v, w) per step; x_ref (K, 3) and gains (K, 2, 3) give LQR feedback
+    (pass K x 0 shaped arrays, i.e. x_ref.shape[1] == 0, for open loop). Steps past K repeat the
+    last entry. Returns states (n_steps + 1, 4) and the applied controls (n_steps, 2).
+    """
+    states = np.empty((n_steps + 1, 4))
+    applied = np.empty((n_steps, 2))
+    states[0] = state0
+    closed_loop = x_ref.shape[1] == 3
+    for k in range(n_steps):
+        j = min(k, u_ref.shape[0] - 1)
+        v_cmd, w_cmd = u_ref[j, 0], u_ref[j, 1]
+        if closed_loop:
+            s = states[k]
+            e0 = x_ref[j, 0] - s[0]
+            e1 = x_ref[j, 1] - s[1]
+            e2 = wrap_angle(x_ref[j, 2] - s[3])
+            v_cmd += gains[j, 0, 0] * e0 + gains[j, 0, 1] * e1 + gains[j, 0, 2] * e2
+            w_cmd += gains[j, 1, 0] * e0 + gains[j, 1, 1] * e1 + gains[j, 1, 2] * e2
+        nxt, v, w = step(states[k], v_cmd, w_cmd, dt, v_max, w_max, a_max)
+        states[k + 1] = nxt
+        applied[k, 0] = v
+        applied[k, 1] = w
+    return states, applied
