@@ -1,0 +1,246 @@
+"""Configuration: one frozen dataclass per stage, loaded from YAML with `--set key=value` overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; the message names the file and the dotted key."""
+
+
+def _f(default, lo=None, hi=None, doc=""):
+    """A field with a default, an optional closed range and a one-line description."""
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: typing.cast(Any, default).copy(),
+                     metadata={"lo": lo, "hi": hi, "doc": doc})
+    return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """The car's limits, its size and the worst-case disturbance bounds."""
+
+    v_max: float = _f(0.6, 0.01, 10.0, "top speed (m/s)")
+    w_max: float = _f(1.1, 0.01, 10.0, "turn-rate limit (rad/s)")
+    a_max: float = _f(0.4, 0.01, 10.0, "acceleration limit (m/s^2)")
+    radius: float = _f(0.18, 0.0, 2.0, "obstacles are dilated by this (m)")
+    disturbance_xy: float = _f(0.05, 0.0, 1.0, "xy disturbance disc radius (m/s)")
+    disturbance_phi: float = _f(0.15, 0.0, 2.0, "heading disturbance bound (rad/s)")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The robot's camera."""
+
+    height_m: float = _f(0.8, 0.05, 3.0)
+    tilt_deg: float = _f(45.0, 0.0, 90.0)
+    fov_deg: float = _f(90.0, 10.0, 170.0)
+    width: int = _f(224, 8, 2048)
+    height: int = _f(224, 8, 2048)
+
+
+@dataclass(frozen=True)
+class BuildingsConfig:
+    """Buildings for training and held-out testing: `{procedural: {...}}`, `{rosmap: P}`, `{mesh: P}`."""
+
+    train: list = _f([{"procedural": {"seed": 1}}])
+    test: list = _f([{"procedural": {"seed": 101}}])
+    resolution: float = _f(0.05, 0.005, 1.0, "occupancy cell size (m)")
+
+
+@dataclass(frozen=True)
+class TasksConfig:
+    """Navigation tasks sampled per building (REFERENCE.md rules)."""
+
+    train_per_building: int = _f(50, 1, 100000)
+    test_per_building: int = _f(200, 1, 100000)
+    seed: int = _f(0, 0)
+    start_clearance: float = _f(0.5, 0.0, 5.0)
+    goal_clearance: float = _f(0.5, 0.0, 5.0)
+    max_geodesic: float = _f(6.0, 0.5, 100.0)
+    min_geodesic: float = _f(1.0, 0.0, 100.0)
+    detour_max: float = _f(0.5, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class ValuesConfig:
+    """compute-values: the TTC map per building and a TTR map per task."""
+
+    xy_spacing: float = _f(0.1, 0.01, 1.0, "TTR/TTC grid spacing in x and y (m)")
+    v_cells: int = _f(9, 3, 64, "speed nodes over [v_lo, v_hi]")
+    v_lo: float = _f(-0.1, -1.0, 0.0)
+    v_hi: float = _f(0.7, 0.1, 10.0)
+    phi_cells: int = _f(30, 4, 256, "heading cells, periodic")
+    window_margin: float = _f(2.0, 0.0, 20.0, "TTR window: start/goal box plus this (m)")
+    goal_radius: float = _f(0.1, 0.01, 2.0, "TTR goal disc radius (m)")
+    cap: float = _f(100.0, 1.0, 1e4, "TTC_max and the TTR of unreachable states (s)")
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """generate: MPC experts rolled out into sharded zarr datasets."""
+
+    experts: list = _f(["reachability"], doc="reachability | heuristic | reachability-nodstb")
+    replan_s: float = _f(1.5, 0.05, 10.0, "control horizon between replans (s)")
+    horizon_s: float = _f(6.0, 0.5, 20.0, "spline horizon (s)")
+    alpha: float = _f(30.0, 0.0, 1e4, "weight of (TTC_max - TTC) in ReachabilityCost")
+    episode_s: float = _f(80.0, 1.0, 1e4, "episode time limit (s)")
+    goal_radius: float = _f(0.3, 0.01, 5.0, "success radius, geodesic (m)")
+    keep_failures: bool = _f(False, doc="keep samples of unsuccessful episodes for training")
+    episodes_per_shard: int = _f(25, 1, 100000)
+    seed: int = _f(0, 0)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """train: WayPtNav (waypoint) and end-to-end (controls) networks."""
+
+    heads: list = _f(["wayptnav", "e2e"], doc="wayptnav | e2e")
+    backbone: str = _f("small", doc="small | resnet50")
+    backbone_weights: str = _f("", doc="local torchvision resnet50 state dict (optional)")
+    image_size: int = _f(96, 16, 1024)
+    batch_size: int = _f(48, 1, 4096)
+    lr: float = _f(1e-4, 1e-8, 1.0)
+    weight_decay: float = _f(1e-6, 0.0, 1.0)
+    epochs: int = _f(10, 1, 100000)
+    augment_prob: float = _f(0.5, 0.0, 1.0)
+    val_fraction: float = _f(0.1, 0.0, 0.9)
+    split_by: str = _f("episode", doc="episode | building")
+    seed: int = _f(0, 0)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """evaluate: closed-loop navigation in held-out buildings."""
+
+    agents: list = _f(["wayptnav-reachability", "wayptnav-heuristic", "e2e-reachability",
+                       "e2e-heuristic", "expert-reachability", "expert-heuristic"])
+    replan_hz: float = _f(4.0, 0.01, 100.0)
+    sweep_hz: list = _f([], doc="replan frequencies to sweep, e.g. [0.67, 1, 2, 4, 6.67]")
+    episode_s: float = _f(80.0, 1.0, 1e4)
+    plot_tasks: int = _f(4, 0, 100)
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole run."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    buildings: BuildingsConfig = field(default_factory=BuildingsConfig)
+    tasks: TasksConfig = field(default_factory=TasksConfig)
+    values: ValuesConfig = field(default_factory=ValuesConfig)
+    generate: GenerateConfig = field(default_factory=GenerateConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
+    source: str = field(default="<defaults>", compare=False)
+
+    def section(self, name: str) -> dict:
+        """One section as plain data (for keys and manifests)."""
+        return dataclasses.asdict(getattr(self, name))
+
+    def to_dict(self) -> dict:
+        """The resolved config as plain data."""
+        data = dataclasses.asdict(self)
+        data.pop("source")
+        return data
+
+    @property
+    def base_dir(self) -> Path:
+        """Relative paths in the config resolve against the config file's folder."""
+        return Path(self.source).parent if self.source != "<defaults>" else Path.cwd()
+
+
+CHOICES = {
+    "generate.experts": {"reachability", "heuristic", "reachability-nodstb"},
+    "train.heads": {"wayptnav", "e2e"},
+    "train.backbone": {"small", "resnet50"},
+    "train.split_by": {"episode", "building"},
+}
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
+    """Load a YAML config (the default when None), apply `key=value` overrides, validate everything."""
+    path = Path(path) if path else DEFAULT_CONFIG
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    for item in overrides:
+        _apply_override(data, item, path)
+    cfg = _build(Config, data, "", path)
+    return dataclasses.replace(cfg, source=str(path.resolve()))
+
+
+def _apply_override(data: dict, item: str, path: Path) -> None:
+    """Set a dotted key from a `key=value` string, the value parsed as YAML."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected key=value, e.g. train.epochs=3")
+    key, raw = item.split("=", 1)
+    parts = key.strip().split(".")
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {part} is not a section")
+    node[parts[-1]] = yaml.safe_load(raw)
+
+
+def _build(cls, data: Any, prefix: str, path: Path):
+    """Build a dataclass from plain data, naming the file and dotted key in any error."""
+    where = prefix.rstrip(".") or "top level"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: {where}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{path}: unknown key {prefix}{unknown[0]} (known: {', '.join(fields)})")
+    hints = typing.get_type_hints(cls)
+    values = {name: _value(fields[name], hints[name], data[name], f"{prefix}{name}", path)
+              for name in data}
+    return cls(**values)
+
+
+def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
+    """Check one value's type, range and choices."""
+    if dataclasses.is_dataclass(hint):
+        return _build(hint, raw, key + ".", path)
+    origin = typing.get_origin(hint) or hint
+    if origin is Literal:
+        origin = str
+    if isinstance(origin, types.UnionType):
+        origin = object
+    ok = {
+        float: isinstance(raw, (int, float)) and not isinstance(raw, bool),
+        int: isinstance(raw, int) and not isinstance(raw, bool),
+        bool: isinstance(raw, bool),
+        str: isinstance(raw, str),
+        list: isinstance(raw, list),
+    }.get(origin, True)
+    if not ok:
+        raise ConfigError(f"{path}: {key}: expected {origin.__name__}, got {raw!r}")
+    value = float(raw) if origin is float else raw
+    lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
+    if lo is not None and value < lo or hi is not None and value > hi:
+        raise ConfigError(f"{path}: {key}: {value!r} is out of range [{lo}, {hi}]")
+    choices = CHOICES.get(key)
+    items = value if isinstance(value, list) else [value]
+    bad = [v for v in items if choices and v not in choices]
+    if bad:
+        raise ConfigError(f"{path}: {key}: {bad[0]!r} is not one of {sorted(choices)}")
+    return value

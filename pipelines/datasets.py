@@ -1,0 +1,268 @@
+"""Zarr shards of expert samples: feature schema, writer, chunk-aware reader, statistics, digests."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zarr
+from zarr.codecs import ZstdCodec
+
+FORMAT_VERSION = 1
+ROW_CHUNK = 1024  # samples per chunk of the non-image arrays
+IMAGE_BLOCK = 64  # images read at once when scanning a whole shard
+
+
+class DatasetError(ValueError):
+    """A shard or its columns do not match the feature schema."""
+
+
+@dataclass(frozen=True)
+class Feature:
+    """One per-sample array: dtype, per-sample shape (ints or symbols H, W, K) and units."""
+
+    dtype: str
+    shape: tuple
+    units: str
+
+
+FEATURES: dict[str, Feature] = {
+    "image": Feature("uint8", ("H", "W", 3), "RGB pixel 0-255"),
+    "speed": Feature("float32", (2,), "(v m/s, w rad/s)"),
+    "goal": Feature("float32", (2,), "(x m, y m) robot frame"),
+    "waypoint": Feature("float32", (3,), "(x m, y m, theta rad) robot frame"),
+    "controls": Feature("float32", ("K", 2), "applied (v m/s, w rad/s) per step of DT"),
+    "state": Feature("float32", (4,), "(x m, y m, v m/s, phi rad) world frame"),
+    "episode": Feature("int64", (), "episode id"),
+    "step": Feature("int32", (), "simulation step index in the episode"),
+}
+LABELS = ("waypoint", "controls")  # optional: a shard needs at least one
+REQUIRED = tuple(n for n in FEATURES if n not in LABELS)
+STAT_FEATURES = ("speed", "goal", "waypoint", "controls", "state")
+
+
+def _check_columns(columns: dict[str, np.ndarray]) -> int:
+    """Validate names, dtypes, shapes and equal lengths; return the sample count."""
+    unknown = sorted(set(columns) - set(FEATURES))
+    if unknown:
+        raise DatasetError(f"unknown features {unknown}; expected a subset of {list(FEATURES)}")
+    missing = [n for n in REQUIRED if n not in columns]
+    if missing:
+        raise DatasetError(f"missing features {missing}")
+    if not any(n in columns for n in LABELS):
+        raise DatasetError(f"a shard needs at least one label feature of {list(LABELS)}")
+    symbols: dict[str, int] = {}
+    n = None
+    for name, arr in columns.items():
+        feat = FEATURES[name]
+        arr = np.asarray(arr)
+        if arr.dtype != np.dtype(feat.dtype):
+            raise DatasetError(f"feature '{name}': dtype {arr.dtype}, expected {feat.dtype}")
+        expected = ("N",) + feat.shape
+        if arr.ndim != len(expected):
+            raise DatasetError(f"feature '{name}': shape {arr.shape}, expected {expected}")
+        for size, want in zip(arr.shape[1:], feat.shape):
+            if isinstance(want, str):
+                if symbols.setdefault(want, size) != size:
+                    raise DatasetError(f"feature '{name}': {want}={size} but {want}={symbols[want]} elsewhere")
+            elif size != want:
+                raise DatasetError(f"feature '{name}': shape {arr.shape}, expected {expected}")
+        if n is not None and arr.shape[0] != n:
+            raise DatasetError(f"feature '{name}': {arr.shape[0]} samples, other features have {n}")
+        n = arr.shape[0]
+    if n == 0:
+        raise DatasetError("a shard needs at least one sample")
+    return n
+
+
+def _hash_array(h, name: str, arr: np.ndarray) -> None:
+    """Feed one array's name, dtype, shape and bytes to a running hash."""
+    h.update(f"{name}|{arr.dtype.str}|{arr.shape}|".encode())
+    h.update(np.ascontiguousarray(arr).tobytes())
+
+
+def columns_digest(columns: dict[str, np.ndarray]) -> str:
+    """sha256 over the arrays in name order (the same value shard_digest gives after writing)."""
+    h = hashlib.sha256()
+    for name in sorted(columns):
+        _hash_array(h, name, np.asarray(columns[name]))
+    return h.hexdigest()
+
+
+def write_shard(path, columns: dict[str, np.ndarray], attrs: dict | None = None) -> dict:
+    """Write one shard (a zarr group) and return its summary: samples, episode range, digest."""
+    n = _check_columns(columns)
+    group = zarr.open_group(str(path), mode="w")
+    compressor = ZstdCodec(level=3)
+    for name, arr in columns.items():
+        arr = np.ascontiguousarray(arr)
+        rows = 1 if name == "image" else min(ROW_CHUNK, n)
+        group.create_array(name, data=arr, chunks=(rows,) + arr.shape[1:], compressors=compressor)
+    episodes = np.asarray(columns["episode"])
+    summary = {
+        "path": str(path),
+        "samples": int(n),
+        "episodes": [int(episodes.min()), int(episodes.max())],
+        "n_episodes": int(np.unique(episodes).size),
+        "features": sorted(columns),
+        "digest": columns_digest(columns),
+    }
+    meta = dict(attrs or {})
+    meta.update(
+        format_version=FORMAT_VERSION,
+        units={k: FEATURES[k].units for k in columns},
+        samples=summary["samples"],
+        episodes=summary["episodes"],
+        digest=summary["digest"],
+    )
+    group.attrs.update(meta)
+    return summary
+
+
+class ShardReader:
+    """Random access to one shard's samples; reads only the chunks it needs (caching the last one)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+        try:
+            self._group = zarr.open_group(self.path, mode="r")
+        except Exception as exc:  # zarr raises several types for a missing/invalid group
+            raise DatasetError(f"{self.path}: not a readable zarr shard ({exc})") from exc
+        self.attrs = dict(self._group.attrs)
+        self._arrays = {name: self._group[name] for name in self._group.array_keys()}
+        self.features = sorted(self._arrays)
+        lengths = {a.shape[0] for a in self._arrays.values()}
+        if len(lengths) != 1 or "episode" not in self._arrays:
+            raise DatasetError(f"{self.path}: arrays of unequal length or no 'episode' array")
+        self._n = lengths.pop()
+        self._cache: dict[str, tuple[int, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return self._n
+
+    def shape(self, name: str) -> tuple:
+        """Per-sample shape of one feature."""
+        return tuple(self._arrays[name].shape[1:])
+
+    def read(self, name: str, i: int) -> np.ndarray:
+        """One sample of one feature, through a one-chunk cache for the row-chunked arrays."""
+        arr = self._arrays[name]
+        rows = arr.chunks[0]
+        if rows == 1:
+            return arr[i]
+        c = i // rows
+        hit = self._cache.get(name)
+        if hit is None or hit[0] != c:
+            hit = (c, arr[c * rows : (c + 1) * rows])
+            self._cache[name] = hit
+        return hit[1][i - c * rows]
+
+    def __getitem__(self, i: int) -> dict[str, np.ndarray]:
+        i = int(i)
+        if not -self._n <= i < self._n:
+            raise IndexError(f"{self.path}: index {i} out of range for {self._n} samples")
+        i %= self._n
+        return {name: self.read(name, i) for name in self.features}
+
+    def sample(self, i: int, names) -> dict[str, np.ndarray]:
+        """Only the named features of sample i."""
+        return {name: self.read(name, int(i)) for name in names}
+
+    def column(self, name: str) -> np.ndarray:
+        """A whole non-image feature column."""
+        if name not in self._arrays:
+            raise DatasetError(f"{self.path}: no '{name}' array (has {self.features})")
+        return self._arrays[name][:]
+
+    def blocks(self, name: str, size: int = IMAGE_BLOCK):
+        """Iterate a feature in blocks of samples (for whole-shard scans of images)."""
+        arr = self._arrays[name]
+        for start in range(0, self._n, size):
+            yield arr[start : start + size]
+
+
+def open_shard(path) -> ShardReader:
+    """Open a shard for reading."""
+    return ShardReader(path)
+
+
+def _moments(arr: np.ndarray) -> dict:
+    """count, sum and sum of squares per component (float64)."""
+    a = np.asarray(arr, np.float64)
+    return {"count": int(a.shape[0]), "sum": a.sum(0).tolist(), "sumsq": (a * a).sum(0).tolist()}
+
+
+def _image_moments(block: np.ndarray) -> dict:
+    """Exact integer per-channel pixel count, sum and sum of squares."""
+    px = np.asarray(block).reshape(-1, 3).astype(np.int64)
+    return {"count": int(px.shape[0]), "sum": px.sum(0).tolist(), "sumsq": (px * px).sum(0).tolist()}
+
+
+def _add(a: dict, b: dict) -> dict:
+    """Sum two moment dicts."""
+    return {
+        "count": a["count"] + b["count"],
+        "sum": (np.asarray(a["sum"]) + np.asarray(b["sum"])).tolist(),
+        "sumsq": (np.asarray(a["sumsq"]) + np.asarray(b["sumsq"])).tolist(),
+    }
+
+
+def _finish(m: dict, scale: float = 1.0) -> dict:
+    """Add mean and std (population, floored at 1e-6) to a moment dict, in value/scale units."""
+    s = np.asarray(m["sum"], np.float64) / scale
+    ss = np.asarray(m["sumsq"], np.float64) / scale**2
+    mean = s / m["count"]
+    var = np.maximum(ss / m["count"] - mean * mean, 0.0)
+    return {**m, "mean": mean.tolist(), "std": np.maximum(np.sqrt(var), 1e-6).tolist()}
+
+
+def normalization_stats(columns: dict[str, np.ndarray]) -> dict:
+    """Per-component mean/std of the non-image features and per-channel image mean/std of pixel/255."""
+    stats = {k: _finish(_moments(v)) for k, v in columns.items() if k in STAT_FEATURES}
+    if "image" in columns:
+        stats["image"] = _finish(_image_moments(columns["image"]), 255.0)
+    return stats
+
+
+def merge_stats(parts: list[dict]) -> dict:
+    """Combine per-shard statistics through their counts, sums and sums of squares."""
+    if not parts:
+        raise DatasetError("merge_stats needs at least one statistics dict")
+    names = set(parts[0])
+    for p in parts[1:]:
+        if set(p) != names:
+            raise DatasetError(f"cannot merge statistics of features {sorted(names)} and {sorted(p)}")
+    out = {}
+    for name in names:
+        total = parts[0][name]
+        for p in parts[1:]:
+            total = _add(total, p[name])
+        out[name] = _finish(total, 255.0 if name == "image" else 1.0)
+    return out
+
+
+def shard_stats(path) -> dict:
+    """normalization_stats of a shard on disk, scanning images block by block."""
+    reader = open_shard(path)
+    stats = {k: _finish(_moments(reader.column(k))) for k in reader.features if k in STAT_FEATURES}
+    if "image" in reader.features:
+        total = None
+        for block in reader.blocks("image"):
+            m = _image_moments(block)
+            total = m if total is None else _add(total, m)
+        stats["image"] = _finish(total, 255.0)
+    return stats
+
+
+def shard_digest(path) -> str:
+    """sha256 over a shard's array bytes (name order), equal to write_shard's summary digest."""
+    reader = open_shard(path)
+    h = hashlib.sha256()
+    for name in reader.features:
+        arr = reader._arrays[name]
+        h.update(f"{name}|{arr.dtype.str}|{tuple(arr.shape)}|".encode())
+        for block in reader.blocks(name, IMAGE_BLOCK if name == "image" else ROW_CHUNK):
+            h.update(np.ascontiguousarray(block).tobytes())
+    return h.hexdigest()

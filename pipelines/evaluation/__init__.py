@@ -1,0 +1,1 @@
+"""Evaluation: per-episode and aggregate metrics, the paper's numbers, plots and the report."""

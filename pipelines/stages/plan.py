@@ -1,0 +1,85 @@
+"""Which artifacts a config asks for, and their keys: the chain config -> values -> data -> models -> metrics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pipelines.config import Config
+from pipelines.store import Artifact, Store
+
+VERSIONS = {"compute-values": 1, "generate": 1, "train": 1, "evaluate": 1}
+
+# Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
+EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Every artifact of a run, keyed by what distinguishes it."""
+
+    values: dict[str, Artifact]
+    generate: dict[str, Artifact]
+    train: dict[tuple[str, str], Artifact]
+    evaluate: Artifact
+
+    def rows(self) -> list[tuple[str, str, Artifact]]:
+        """(stage, variant, artifact) for every artifact, in pipeline order."""
+        out = [("compute-values", v, a) for v, a in self.values.items()]
+        out += [("generate", e, a) for e, a in self.generate.items()]
+        out += [("train", f"{h}-{e}", a) for (h, e), a in self.train.items()]
+        return out + [("evaluate", "", self.evaluate)]
+
+
+def evaluated_experts(cfg: Config) -> list[str]:
+    """Experts named by the evaluate agents, e.g. 'expert-heuristic' -> 'heuristic'."""
+    return [a.split("-", 1)[1] for a in cfg.evaluate.agents if a.startswith("expert-")]
+
+
+def trained_models(cfg: Config) -> list[tuple[str, str]]:
+    """(head, expert) for every model the evaluate agents name, e.g. 'e2e-heuristic'."""
+    out = []
+    for agent in cfg.evaluate.agents:
+        head, _, expert = agent.partition("-")
+        if head in ("wayptnav", "e2e") and (head, expert) not in out:
+            out.append((head, expert))
+    for expert in cfg.generate.experts:
+        for head in cfg.train.heads:
+            if (head, expert) not in out:
+                out.append((head, expert))
+    return out
+
+
+def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
+    """What the value maps depend on."""
+    robot = cfg.section("robot")
+    if variant == "nodstb":
+        robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
+    return {"robot": robot, "buildings": buildings, "resolution": cfg.buildings.resolution,
+            "tasks": cfg.section("tasks"), "values": cfg.section("values")}
+
+
+def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
+    """All artifact keys for a config; `fingerprints` are the building entries' content hashes."""
+    experts = list(dict.fromkeys(cfg.generate.experts + [e for _, e in trained_models(cfg)]))
+    variants = sorted({EXPERT_VARIANT[e] for e in experts + evaluated_experts(cfg)} | {"dstb"})
+    values = {v: store.artifact("compute-values", values_semantic(cfg, v, fingerprints), {},
+                                VERSIONS["compute-values"]) for v in variants}
+    gen_cfg = cfg.section("generate")
+    gen_cfg.pop("experts")
+    generate = {}
+    for expert in experts:
+        upstream = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
+        semantic = {**gen_cfg, "expert": expert, "camera": cfg.section("camera")}
+        generate[expert] = store.artifact("generate", semantic, upstream, VERSIONS["generate"])
+    train_cfg = cfg.section("train")
+    train_cfg.pop("heads")
+    train = {}
+    for head, expert in trained_models(cfg):
+        semantic = {**train_cfg, "head": head}
+        train[(head, expert)] = store.artifact("train", semantic, {"generate": generate[expert].key},
+                                               VERSIONS["train"])
+    upstream = {f"model:{h}-{e}": a.key for (h, e), a in train.items()}
+    upstream.update({f"values:{v}": a.key for v, a in values.items()})
+    semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera")}
+    evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
+    return Plan(values, generate, train, evaluate)

@@ -1,0 +1,124 @@
+"""Work units: each written under `.partial` and renamed, run on a local pool or a Dask cluster."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import multiprocessing
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from tqdm import tqdm
+
+from pipelines.store import Artifact
+
+UNIT_SUMMARY = "unit.json"
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One piece of a stage's work: a name (its folder) and the keyword arguments of its function."""
+
+    name: str
+    kwargs: dict = field(default_factory=dict)
+
+
+@dataclass
+class UnitReport:
+    """What a stage's units did."""
+
+    done: int = 0
+    skipped: int = 0
+    seconds: float = 0.0
+    results: dict = field(default_factory=dict)
+
+    def line(self, stage: str, key: str) -> str:
+        """The closing line of a stage."""
+        per = self.seconds / self.done if self.done else 0.0
+        return (f"{stage} {key}: {self.done} units done, {self.skipped} skipped, "
+                f"{per:.2f} s per unit")
+
+
+def execute_unit(fn: Callable, artifact: Artifact, unit: Unit) -> dict:
+    """Run one unit into its `.partial` folder, record its summary, commit it by rename."""
+    start = time.perf_counter()
+    with artifact.unit(unit.name) as tmp:
+        tmp.mkdir(parents=True, exist_ok=True)
+        result = fn(tmp, **unit.kwargs) or {}
+        result = {**result, "seconds": time.perf_counter() - start}
+        (tmp / UNIT_SUMMARY).write_text(json.dumps(result, sort_keys=True, default=str))
+    return result
+
+
+def read_unit(artifact: Artifact, name: str) -> dict:
+    """The summary a committed unit recorded."""
+    return json.loads((artifact.unit_path(name) / UNIT_SUMMARY).read_text())
+
+
+def run_units(fn: Callable, artifact: Artifact, units: list[Unit], *, workers: int = 1,
+              scheduler: str | None = None, progress: bool = True, desc: str = "") -> UnitReport:
+    """Run the units not yet committed, skipping finished ones; results keyed by unit name."""
+    report = UnitReport()
+    todo = []
+    for unit in units:
+        if artifact.unit_done(unit.name):
+            report.skipped += 1
+            report.results[unit.name] = read_unit(artifact, unit.name)
+        else:
+            todo.append(unit)
+    bar = tqdm(total=len(units), initial=report.skipped, desc=desc or artifact.stage, unit="unit",
+               disable=not progress, dynamic_ncols=True)
+    try:
+        for name, result in _dispatch(fn, artifact, todo, workers, scheduler):
+            report.done += 1
+            report.seconds += result.get("seconds", 0.0)
+            report.results[name] = result
+            bar.set_postfix_str(name, refresh=False)
+            bar.update()
+    finally:
+        bar.close()
+    return report
+
+
+def _dispatch(fn, artifact, todo, workers, scheduler):
+    """Yield (unit name, result) as units finish, in-process, on a process pool or on Dask."""
+    if scheduler:
+        yield from _dispatch_dask(fn, artifact, todo, scheduler)
+    elif workers <= 1 or len(todo) <= 1:
+        for unit in todo:
+            yield unit.name, execute_unit(fn, artifact, unit)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
+            try:
+                for fut in cf.as_completed(futures):
+                    yield futures[fut], fut.result()
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+
+
+def _dispatch_dask(fn, artifact, todo, scheduler):
+    """Submit the same units to a Dask distributed cluster; workers write to the shared workspace."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise RuntimeError("--scheduler needs Dask: pip install 'reachnav[dask]'") from None
+    with Client(scheduler) as client:
+        futures = {client.submit(execute_unit, fn, artifact, u, key=f"{artifact.key}-{u.name}",
+                                 pure=False): u.name for u in todo}
+        try:
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+
+
+def unit_paths(artifact: Artifact, names: list[str]) -> list[Path]:
+    """Folders of committed units, in the given order."""
+    return [artifact.unit_path(name) for name in names]

@@ -1,0 +1,175 @@
+"""The `reachnav` command: one verb per pipeline stage, each a resumable step over cached artifacts."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import click
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+@dataclass
+class Session:
+    """What every command shares: the resolved config, the workspace and the run options."""
+
+    config: object
+    workspace: Path
+    workers: int
+    quiet: bool
+    scheduler: str | None = None
+
+    @property
+    def progress(self) -> bool:
+        """Bars only on a terminal and when not quiet."""
+        return not self.quiet and sys.stderr.isatty()
+
+
+def _terminate(signum, frame):
+    """SIGTERM behaves like Ctrl-C: the current unit is dropped and nothing partial is marked done."""
+    raise KeyboardInterrupt
+
+
+def _fail(message: str, code: int = 2):
+    """Print one clear error line and exit non-zero."""
+    click.echo(f"reachnav: error: {message}", err=True)
+    sys.exit(code)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="YAML config (default: configs/default.yaml, the paper's parameters).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override one config value, e.g. --set train.epochs=3 (repeatable).")
+@click.option("--workspace", type=click.Path(file_okay=False), default="workspace",
+              show_default=True, help="Where artifacts live.")
+@click.option("--workers", type=int, default=min(2, os.cpu_count() or 1), show_default=True,
+              help="Local worker processes.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.pass_context
+def cli(ctx, config_path, overrides, workspace, workers, quiet):
+    """reachnav: visual navigation supervision from Hamilton-Jacobi reachability.
+
+    Stages, each resumable and cached by a content hash of its config:
+    compute-values -> generate -> train -> evaluate (or `run` for all four).
+    """
+    from pipelines.config import ConfigError, load_config
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        config = load_config(config_path, list(overrides))
+    except ConfigError as err:
+        _fail(str(err))
+    ctx.obj = Session(config, Path(workspace), max(1, workers), quiet)
+
+
+def _stage(name: str, session: Session, force: bool, scheduler: str | None = None, **options):
+    """Run one stage with the shared error handling."""
+    from importlib import import_module
+
+    from pipelines.config import ConfigError
+    from pipelines.store import StoreError
+    from pipelines.world.occupancy import MapError
+
+    session.scheduler = scheduler
+    module = import_module(f"pipelines.stages.{name.replace('-', '_')}")
+    try:
+        for line in module.run(session, force=force, **options):
+            click.echo(line)
+    except KeyboardInterrupt:
+        _fail(f"{name} interrupted; finished units are kept, run the same command to resume", 130)
+    except (ConfigError, StoreError, MapError, FileNotFoundError, ValueError) as err:
+        _fail(str(err))
+    except OSError as err:
+        _fail(f"{name}: cannot write the workspace: {err}")
+
+
+FORCE = click.option("--force", is_flag=True, help="Recompute even if the artifact is done.")
+SCHEDULER = click.option("--scheduler", default=None, metavar="ADDRESS",
+                         help="Submit units to a Dask cluster (e.g. tcp://host:8786).")
+
+
+@cli.command("compute-values")
+@FORCE
+@SCHEDULER
+@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead of sampling.")
+@click.pass_obj
+def compute_values(session, force, scheduler, tasks_file):
+    """Solve the TTC map of each building and a TTR map per navigation task."""
+    _stage("compute-values", session, force, scheduler, tasks_file=tasks_file)
+
+
+@cli.command()
+@FORCE
+@SCHEDULER
+@click.pass_obj
+def generate(session, force, scheduler):
+    """Roll the MPC experts out into sharded zarr datasets of camera images and waypoints."""
+    _stage("generate", session, force, scheduler)
+
+
+@cli.command()
+@FORCE
+@click.pass_obj
+def train(session, force):
+    """Train the WayPtNav and end-to-end networks on the generated datasets."""
+    _stage("train", session, force)
+
+
+@cli.command()
+@FORCE
+@SCHEDULER
+@click.option("--replot", is_flag=True, help="Redraw plots and report from metrics.json only.")
+@click.pass_obj
+def evaluate(session, force, scheduler, replot):
+    """Closed-loop navigation of every agent in the held-out buildings: table, plots, report."""
+    _stage("evaluate", session, force, scheduler, replot=replot)
+
+
+@cli.command()
+@FORCE
+@SCHEDULER
+@click.pass_context
+def run(ctx, force, scheduler):
+    """All four stages in order; finished ones are skipped in seconds."""
+    for name in ("compute-values", "generate", "train", "evaluate"):
+        opts = {"scheduler": scheduler} if name != "train" else {}
+        _stage(name, ctx.obj, force, **opts)
+
+
+@cli.command()
+@click.pass_obj
+def status(session):
+    """Each stage's artifact key and whether it is done, partial, stale or missing."""
+    from pipelines.stages.common import plan_for
+    from pipelines.store import Store
+
+    store = Store(session.workspace)
+    for stage, variant, art in plan_for(session).rows():
+        click.echo(f"{stage:15s} {variant:28s} {art.key}  {store.state(art)}")
+
+
+@cli.command()
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Folder for the pictures (default: <workspace>/buildings).")
+@click.option("--views", type=int, default=4, show_default=True, help="Camera views per building.")
+@click.pass_obj
+def buildings(session, out, views):
+    """Draw each configured building: its occupancy and a strip of camera views."""
+    _stage("buildings", session, False, out=out, views=views)
+
+
+@cli.command()
+@click.pass_obj
+def verify(session):
+    """Check every finished artifact against the digests in its manifest."""
+    _stage("verify", session, False)
+
+
+if __name__ == "__main__":
+    cli()
