@@ -71,6 +71,7 @@ class TasksConfig:
     max_geodesic: float = _f(6.0, 0.5, 100.0)
     min_geodesic: float = _f(1.0, 0.0, 100.0)
     detour_max: float = _f(0.5, 0.0, 10.0)
+    file: str = _f("", doc="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead")
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from zarr.codecs import ZstdCodec
 FORMAT_VERSION = 1
 ROW_CHUNK = 1024  # samples per chunk of the non-image arrays
 IMAGE_BLOCK = 64  # images read at once when scanning a whole shard
+CACHE_BYTES = 64 * 2**20  # decoded row chunks kept per reader (random access revisits them)
 
 
 class DatasetError(ValueError):
@@ -122,9 +124,9 @@ def write_shard(path, columns: dict[str, np.ndarray], attrs: dict | None = None)
 
 
 class ShardReader:
-    """Random access to one shard's samples; reads only the chunks it needs (caching the last one)."""
+    """Random access to one shard's samples; reads only the chunks it needs (LRU of row chunks)."""
 
-    def __init__(self, path):
+    def __init__(self, path, cache_bytes: int = CACHE_BYTES):
         self.path = str(path)
         try:
             self._group = zarr.open_group(self.path, mode="r")
@@ -137,7 +139,9 @@ class ShardReader:
         if len(lengths) != 1 or "episode" not in self._arrays:
             raise DatasetError(f"{self.path}: arrays of unequal length or no 'episode' array")
         self._n = lengths.pop()
-        self._cache: dict[str, tuple[int, np.ndarray]] = {}
+        self._cache: OrderedDict[tuple[str, int], np.ndarray] = OrderedDict()
+        self._cache_bytes = cache_bytes
+        self._cached = 0
 
     def __len__(self) -> int:
         return self._n
@@ -146,29 +150,54 @@ class ShardReader:
         """Per-sample shape of one feature."""
         return tuple(self._arrays[name].shape[1:])
 
-    def read(self, name: str, i: int) -> np.ndarray:
-        """One sample of one feature, through a one-chunk cache for the row-chunked arrays."""
+    def _chunk(self, name: str, c: int) -> np.ndarray:
+        """One decoded row chunk, through the LRU cache."""
+        key = (name, c)
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        rows = self._arrays[name].chunks[0]
+        hit = self._arrays[name][c * rows : (c + 1) * rows]
+        self._cache[key] = hit
+        self._cached += hit.nbytes
+        while self._cached > self._cache_bytes and len(self._cache) > 1:
+            self._cached -= self._cache.popitem(last=False)[1].nbytes
+        return hit
+
+    def take(self, name: str, indices) -> np.ndarray:
+        """Samples of one feature at the given indices (any order), stacked."""
+        idx = self._check(indices)
         arr = self._arrays[name]
         rows = arr.chunks[0]
-        if rows == 1:
-            return arr[i]
-        c = i // rows
-        hit = self._cache.get(name)
-        if hit is None or hit[0] != c:
-            hit = (c, arr[c * rows : (c + 1) * rows])
-            self._cache[name] = hit
-        return hit[1][i - c * rows]
+        if rows == 1:  # one chunk per sample: let zarr fetch them together
+            order = np.argsort(idx, kind="stable")
+            out = np.empty((idx.size,) + arr.shape[1:], arr.dtype)
+            out[order] = arr.oindex[idx[order]] if idx.size > 1 else arr[int(idx[0])][None]
+            return out
+        return np.stack([self._chunk(name, int(i) // rows)[int(i) % rows] for i in idx])
+
+    def _check(self, indices) -> np.ndarray:
+        """Indices as an int64 array, bounds-checked (negative indices count from the end)."""
+        idx = np.atleast_1d(np.asarray(indices, np.int64))
+        if idx.size and (idx.min() < -self._n or idx.max() >= self._n):
+            raise IndexError(f"{self.path}: index out of range for {self._n} samples")
+        return idx % self._n
+
+    def read(self, name: str, i: int) -> np.ndarray:
+        """One sample of one feature."""
+        return self.take(name, [i])[0]
 
     def __getitem__(self, i: int) -> dict[str, np.ndarray]:
-        i = int(i)
-        if not -self._n <= i < self._n:
-            raise IndexError(f"{self.path}: index {i} out of range for {self._n} samples")
-        i %= self._n
-        return {name: self.read(name, i) for name in self.features}
+        return {name: self.read(name, int(i)) for name in self.features}
 
     def sample(self, i: int, names) -> dict[str, np.ndarray]:
         """Only the named features of sample i."""
         return {name: self.read(name, int(i)) for name in names}
+
+    def batch(self, indices, names) -> dict[str, np.ndarray]:
+        """The named features at several indices, each stacked along a first axis."""
+        return {name: self.take(name, indices) for name in names}
 
     def column(self, name: str) -> np.ndarray:
         """A whole non-image feature column."""

@@ -55,7 +55,7 @@ def plot_success_by_difficulty(doc: Mapping, path) -> Path:
     ax.set_xticks(x, [f"{b} (n={n})" for b, n in zip(BINS, counts)])
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1))
     ax.set_title("Success by difficulty (expert's min. obstacle distance)")
     return _save(fig, path)
 
@@ -77,7 +77,7 @@ def plot_success_vs_frequency(doc: Mapping, path) -> Path:
     ax.set_xlabel("replan frequency (Hz)")
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1))
     ax.set_title("Success against replan frequency")
     return _save(fig, path)
 
@@ -97,6 +97,7 @@ def _task_records(doc: Mapping, task_id, agents: Sequence[str]) -> dict[str, dic
 def _draw_map(ax, map_image: np.ndarray, extent: Sequence[float]):
     """Occupancy (bool/float, [iy, ix], row 0 at y_min; occupied dark) or an RGB picture."""
     img = np.asarray(map_image)
+    ax.set_facecolor("0.8")  # beyond the map
     if img.ndim == 2:
         ax.imshow(img.astype(float), cmap="gray_r", vmin=0, vmax=1.5, origin="lower",
                   extent=extent, interpolation="nearest")
@@ -120,8 +121,10 @@ def _draw_task(ax, records: Mapping[str, dict], colors: Mapping, margin: float):
     ax.plot(*goal, "*", color="gold", mec="black", ms=14)
     ax.add_patch(plt.Circle(goal, SUCCESS_RADIUS_M, fill=False, ls=":", color="black"))
     pts = np.concatenate(points)
-    ax.set_xlim(pts[:, 0].min() - margin, pts[:, 0].max() + margin)
-    ax.set_ylim(pts[:, 1].min() - margin, pts[:, 1].max() + margin)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    half = (hi - lo).max() / 2 + margin  # a square view keeps the panels equal
+    ax.set_xlim((lo[0] + hi[0]) / 2 - half, (lo[0] + hi[0]) / 2 + half)
+    ax.set_ylim((lo[1] + hi[1]) / 2 - half, (lo[1] + hi[1]) / 2 + half)
     ax.set_aspect("equal")
     ax.set_title(f"task {first['task_id']}", fontsize=9)
 
@@ -133,7 +136,7 @@ def _legend(fig, agents: Sequence[str], colors: Mapping):
           for o, m in OUTCOME_MARKERS.items()]
     h += [plt.Line2D([], [], ls="", marker="^", color="lime", mec="black", label="start"),
           plt.Line2D([], [], ls="", marker="*", color="gold", mec="black", ms=12, label="goal")]
-    fig.legend(handles=h, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.legend(handles=h, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
 
 
 def plot_trajectories(doc: Mapping, task_ids: Sequence, map_image: np.ndarray,
@@ -148,12 +151,12 @@ def plot_trajectories(doc: Mapping, task_ids: Sequence, map_image: np.ndarray,
     n = len(task_ids)
     cols = min(n, 3)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows + 0.8), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows + 0.6), squeeze=False,
+                             layout="constrained")
     for ax, task_id in zip(axes.flat, task_ids):
         _draw_map(ax, map_image, extent)
         _draw_task(ax, _task_records(doc, task_id, agents), colors, margin_m)
     for ax in axes.flat[n:]:
         ax.axis("off")
     _legend(fig, agents, colors)
-    fig.subplots_adjust(bottom=0.12 + 0.05 / rows)
     return _save(fig, path)

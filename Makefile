@@ -1,0 +1,37 @@
+# reachnav: `make demo` runs the whole pipeline on the demo config, `make test` runs the tests.
+# Both install what they need first (a .venv, the EGL libraries for headless rendering, CPU torch).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+export PYOPENGL_PLATFORM := egl
+
+.PHONY: install test demo bench lint clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@dpkg -s libegl1 libgl1-mesa-dri >/dev/null 2>&1 || { \
+	  echo "installing the EGL libraries for headless rendering"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libegl1 libgl1-mesa-dri >/dev/null; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	# torch first, pinned: a bare `torch` requirement would pull a multi-GB CUDA build
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[dev,dask]'
+	touch $(STAMP)
+
+test: install
+	$(BIN)/pytest -n 2 tests
+
+demo: install
+	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
+
+bench: install
+	$(BIN)/python bench/run_all.py
+
+lint: install
+	$(BIN)/ruff check reachnav_cli pipelines tests bench
+
+clean:
+	rm -rf $(VENV) workspace

@@ -1,0 +1,88 @@
+"""What the stages share: the buildings of a config, the artifact plan, value-map loading."""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+from pipelines.config import Config, ConfigError
+from pipelines.dynamics import CarLimits, Disturbance
+from pipelines.stages.plan import Plan, make_plan
+from pipelines.store import Artifact, Store, StoreError
+from pipelines.world.camera_model import CameraSpec
+
+
+def building_entries(cfg: Config) -> list[tuple[str, dict]]:
+    """(split, entry) for every configured building, train first."""
+    return [("train", e) for e in cfg.buildings.train] + [("test", e) for e in cfg.buildings.test]
+
+
+@functools.lru_cache(maxsize=8)
+def _load(entry_json: str, base_dir: str, resolution: float, radius: float):
+    from pipelines.world.buildings import load_building
+
+    entry = json.loads(entry_json)
+    return load_building(entry, Path(base_dir), resolution=resolution, robot_radius=radius)
+
+
+def load_building(entry: dict, cfg_base: str, resolution: float, radius: float):
+    """A building from its config entry, cached per process (workers rebuild it once)."""
+    return _load(json.dumps(entry, sort_keys=True), str(cfg_base), resolution, radius)
+
+
+def buildings_of(cfg: Config) -> list[tuple[str, object]]:
+    """(split, Building) for the config, names checked unique."""
+    out = [(split, load_building(e, cfg.base_dir, cfg.buildings.resolution, cfg.robot.radius))
+           for split, e in building_entries(cfg)]
+    names = [b.name for _, b in out]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ConfigError(f"{cfg.source}: buildings: the name {dupes[0]!r} is used twice; "
+                          "give entries distinct `name`s")
+    return out
+
+
+def fingerprints(cfg: Config) -> dict:
+    """Content hashes of the building entries and the task file, for artifact keys."""
+    from pipelines.world.buildings import building_fingerprint
+
+    prints = {f"{split}:{i}": building_fingerprint(e, cfg.base_dir)
+              for i, (split, e) in enumerate(building_entries(cfg))}
+    return prints
+
+
+def plan_for(session) -> Plan:
+    """The artifact plan of a CLI session."""
+    return make_plan(session.config, Store(session.workspace), fingerprints(session.config))
+
+
+def limits_of(cfg: Config) -> CarLimits:
+    """The car's limits from the config."""
+    return CarLimits(cfg.robot.v_max, cfg.robot.w_max, cfg.robot.a_max)
+
+
+def disturbance_of(cfg: Config, variant: str = "dstb") -> Disturbance:
+    """The disturbance bounds of a value-map variant."""
+    if variant == "nodstb":
+        return Disturbance.none()
+    return Disturbance(cfg.robot.disturbance_xy, cfg.robot.disturbance_phi)
+
+
+def camera_of(cfg: Config) -> CameraSpec:
+    """The camera from the config."""
+    c = cfg.camera
+    return CameraSpec(c.height_m, c.tilt_deg, c.fov_deg, c.width, c.height)
+
+
+def require(art: Artifact, what: str, how: str) -> dict:
+    """The manifest of an upstream artifact, or a clear error saying which stage to run."""
+    if not art.done:
+        raise StoreError(f"{what} ({art.stage}/{art.key}) is not computed: run `{how}` first "
+                         "with the same --config and --set options")
+    return art.manifest()
+
+
+def skip_line(stage: str, art: Artifact) -> str:
+    """The closing line of a stage that had nothing to do."""
+    return f"{stage} {art.key}: done already (use --force to recompute): {art.path}"

@@ -1,0 +1,149 @@
+"""The robot's camera in a building: a headless pyrender (EGL) renderer built once, moved per frame."""
+
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import numpy as np  # noqa: E402
+import pyrender  # noqa: E402
+import trimesh  # noqa: E402
+
+from pipelines.world.camera_model import CameraSpec  # noqa: E402
+
+AMBIENT = 0.45
+HEADLIGHT_INTENSITY = 2.5
+BACKGROUND = (0.2, 0.2, 0.2, 1.0)
+Z_NEAR_M, Z_FAR_M = 0.02, 200.0
+MAX_CACHED_RENDERERS = 4
+
+
+def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
+    """4x4 world pose of the OpenGL camera (x right, y up, looking along -z) for a robot at (x, y, phi).
+
+    The same axes as `CameraSpec.pixel_rays`: forward (cos t, 0, -sin t), down (-sin t, 0, -cos t),
+    right (0, -1, 0) in the robot frame, tilt t below the heading.
+    """
+    t = np.radians(spec.tilt_deg)
+    forward = np.array([np.cos(t), 0.0, -np.sin(t)])
+    up = np.array([np.sin(t), 0.0, np.cos(t)])
+    right = np.array([0.0, -1.0, 0.0])
+    c, s = np.cos(phi), np.sin(phi)
+    robot_to_world = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pose = np.eye(4)
+    pose[:3, :3] = robot_to_world @ np.column_stack([right, up, -forward])
+    pose[:3, 3] = (x, y, spec.height_m)
+    return pose
+
+
+def pyrender_mesh(geometry: trimesh.Trimesh) -> pyrender.Mesh:
+    """A flat-shaded pyrender mesh keeping the trimesh colours, opaque and matte."""
+    mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
+    for primitive in mesh.primitives:
+        material = primitive.material
+        material.alphaMode = "OPAQUE"
+        material.metallicFactor = 0.0
+        material.roughnessFactor = 1.0
+    return mesh
+
+
+def pyrender_scene(scene: trimesh.Scene) -> pyrender.Scene:
+    """The trimesh scene's geometries, at their graph transforms, under an ambient light."""
+    out = pyrender.Scene(ambient_light=np.full(3, AMBIENT), bg_color=np.array(BACKGROUND))
+    for node in scene.graph.nodes_geometry:
+        transform, geom_name = scene.graph[node]
+        geometry = scene.geometry[geom_name]
+        if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+            out.add(pyrender_mesh(geometry), pose=transform)
+    return out
+
+
+class Renderer:
+    """Renders the robot's view; the pyrender scene and GL context are built once, per frame only the pose moves.
+
+    With `depth=True`, `render` returns `(rgb, depth)` from one pass. `lit=False` renders the
+    surface colours unshaded (exact scene colours, for checks and segmentation-like images).
+    """
+
+    def __init__(self, scene: trimesh.Scene, spec: CameraSpec = CameraSpec(), depth: bool = False, lit: bool = True):
+        self.spec = spec
+        self.depth = depth
+        self._flags = pyrender.RenderFlags.NONE if lit else pyrender.RenderFlags.FLAT
+        self._scene = pyrender_scene(scene)
+        camera = pyrender.PerspectiveCamera(
+            yfov=np.radians(spec.fov_deg), aspectRatio=spec.width / spec.height, znear=Z_NEAR_M, zfar=Z_FAR_M
+        )
+        self._camera = self._scene.add(camera, pose=camera_pose(spec, 0.0, 0.0, 0.0))
+        # A headlight: child of the camera node, so moving the camera moves it too.
+        light = pyrender.Node(light=pyrender.DirectionalLight(color=np.ones(3), intensity=HEADLIGHT_INTENSITY))
+        self._scene.add_node(light, parent_node=self._camera)
+        self._gl = pyrender.OffscreenRenderer(spec.width, spec.height)
+
+    def _render(self, x: float, y: float, phi: float, flags) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
+        if self._gl is None:
+            raise RuntimeError("Renderer is closed")
+        self._scene.set_pose(self._camera, camera_pose(self.spec, x, y, phi))
+        return self._gl.render(self._scene, flags=flags)
+
+    def render_rgbd(self, x: float, y: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
+        """Colour uint8 (H, W, 3) and depth float32 (H, W) from one pass."""
+        color, depth = self._render(x, y, phi, self._flags)
+        return np.ascontiguousarray(color[..., :3]), _depth_m(depth)
+
+    def render(self, x: float, y: float, phi: float):
+        """The view of a robot at (x, y) with heading phi: uint8 (H, W, 3), or (rgb, depth) if depth=True."""
+        rgb, depth = self.render_rgbd(x, y, phi)
+        return (rgb, depth) if self.depth else rgb
+
+    def render_depth(self, x: float, y: float, phi: float) -> np.ndarray:
+        """Depth float32 (H, W) in metres along the optical axis (z-depth); inf where nothing is hit."""
+        return _depth_m(self._render(x, y, phi, pyrender.RenderFlags.DEPTH_ONLY))
+
+    def close(self) -> None:
+        """Free the GL context; the renderer cannot be used afterwards."""
+        if self._gl is not None:
+            self._gl.delete()
+            self._gl = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _depth_m(depth: np.ndarray) -> np.ndarray:
+    """pyrender's z-depth with its 0 for empty pixels replaced by inf."""
+    return np.where(depth > 0, depth, np.inf).astype(np.float32)
+
+
+_RENDERERS: OrderedDict = OrderedDict()
+
+
+def renderer_for(scene_key, scene_factory, spec: CameraSpec = CameraSpec(), **kwargs) -> Renderer:
+    """The process's renderer for a scene, built by `scene_factory()` on first use and reused after.
+
+    Keyed by process id too, so a forked worker builds its own GL context; the least recently
+    used renderers beyond MAX_CACHED_RENDERERS are closed.
+    """
+    key = (os.getpid(), scene_key, spec, tuple(sorted(kwargs.items())))
+    if key in _RENDERERS:
+        _RENDERERS.move_to_end(key)
+        return _RENDERERS[key]
+    renderer = Renderer(scene_factory(), spec, **kwargs)
+    _RENDERERS[key] = renderer
+    while len(_RENDERERS) > MAX_CACHED_RENDERERS:
+        old_key, old = _RENDERERS.popitem(last=False)
+        if old_key[0] == os.getpid():
+            old.close()
+    return renderer
+
+
+def clear_renderers() -> None:
+    """Close and forget this process's cached renderers."""
+    while _RENDERERS:
+        key, renderer = _RENDERERS.popitem()
+        if key[0] == os.getpid():
+            renderer.close()

@@ -1,0 +1,110 @@
+"""The artifact store: keys, atomic units and manifests, the lock, status."""
+
+import json
+import multiprocessing
+
+import pytest
+
+from pipelines.config import load_config
+from pipelines.stages.units import Unit, run_units
+from pipelines.store import Store, StoreError, stage_key
+
+
+def test_key_follows_semantics_not_workers():
+    base = {"alpha": 30.0, "experts": ["reachability"]}
+    assert stage_key("generate", base, {"values": "abc"}, 1) == stage_key(
+        "generate", dict(reversed(list(base.items()))), {"values": "abc"}, 1)
+    assert stage_key("generate", {**base, "alpha": 10.0}, {"values": "abc"}, 1) != stage_key(
+        "generate", base, {"values": "abc"}, 1)
+    assert stage_key("generate", base, {"values": "abd"}, 1) != stage_key(
+        "generate", base, {"values": "abc"}, 1)
+    assert stage_key("generate", base, {}, 2) != stage_key("generate", base, {}, 1)
+
+
+def test_workers_are_not_part_of_any_key(tmp_path):
+    from pipelines.stages.plan import make_plan
+
+    cfg = load_config()
+    a = make_plan(cfg, Store(tmp_path), {"b": "1"})
+    cfg2 = load_config(None, ["train.epochs=99"])
+    b = make_plan(cfg2, Store(tmp_path), {"b": "1"})
+    assert a.values == b.values and a.generate == b.generate
+    assert a.train != b.train and a.evaluate.key != b.evaluate.key  # downstream keys follow
+
+
+def write_number(path, value):
+    (path / "value.txt").write_text(str(value))
+    return {"value": value}
+
+
+def explode(path, value):
+    (path / "half.txt").write_text("half")
+    raise RuntimeError("killed mid-unit")
+
+
+def test_units_commit_by_rename_and_resume(tmp_path):
+    art = Store(tmp_path).artifact("generate", {"a": 1}, {}, 1)
+    units = [Unit(f"u{i}", {"value": i}) for i in range(3)]
+    with art.lock():
+        with pytest.raises(RuntimeError):
+            run_units(explode, art, units[:1], progress=False)
+        assert not art.unit_done("u0") and not list(art.path.rglob("*.partial"))
+        first = run_units(write_number, art, units[:2], progress=False)
+        assert (first.done, first.skipped) == (2, 0)
+        again = run_units(write_number, art, units, progress=False)
+    assert (again.done, again.skipped) == (1, 2)
+    assert again.results["u0"]["value"] == 0 and again.results["u2"]["value"] == 2
+    assert (art.unit_path("u1") / "value.txt").read_text() == "1"
+
+
+def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
+    art = Store(tmp_path).artifact("generate", {"a": 1}, {}, 1)
+    (art.path / "units" / "u0.partial").mkdir(parents=True)
+    (art.path / "manifest.json.partial").write_text("{")
+    with art.lock():
+        assert not list(art.path.rglob("*.partial"))
+    assert not art.done
+
+
+def test_manifest_written_last_and_version_checked(tmp_path):
+    store = Store(tmp_path)
+    art = store.artifact("train", {"a": 1}, {}, 1)
+    assert store.state(art) == "missing"
+    with art.lock():
+        assert store.state(art) == "partial"
+        art.write_manifest({"units": []}, {"train": {}}, {})
+    assert store.state(art) == "done"
+    assert art.manifest()["format_version"] == 1
+    assert "numpy" in art.manifest()["packages"]
+    newer = json.loads(art.manifest_path.read_text())
+    newer["format_version"] = 7
+    art.manifest_path.write_text(json.dumps(newer))
+    with pytest.raises(StoreError, match="format version 7"):
+        art.manifest()
+    other = store.artifact("train", {"a": 2}, {}, 1)
+    assert store.state(other) == "stale"
+
+
+def _hold_lock(root, ready, release):
+    art = Store(root).artifact("train", {"a": 1}, {}, 1)
+    with art.lock():
+        ready.set()
+        release.wait(10)
+
+
+def test_a_second_process_fails_clearly_on_a_locked_artifact(tmp_path):
+    ctx = multiprocessing.get_context("spawn")
+    ready, release = ctx.Event(), ctx.Event()
+    proc = ctx.Process(target=_hold_lock, args=(tmp_path, ready, release))
+    proc.start()
+    try:
+        assert ready.wait(30)
+        art = Store(tmp_path).artifact("train", {"a": 1}, {}, 1)
+        with pytest.raises(StoreError, match="another reachnav process"):
+            with art.lock(wait_s=0.3):
+                pass
+    finally:
+        release.set()
+        proc.join(10)
+    with art.lock():
+        pass
