@@ -148,7 +148,11 @@ def _records(results: Mapping[str, Sequence[Mapping]], dt: float) -> dict[str, l
 
 def aggregate(results: Mapping[str, Sequence[Mapping]],
               expert_difficulty: Mapping | None = None, dt: float = DT) -> dict:
-    """Per-agent outcome rates, smoothness over the tasks every agent solved, success by bin."""
+    """Per-agent outcome rates, smoothness over the tasks every agent solved, success by bin.
+
+    results maps agent -> episode dicts or `episode_metrics` records; expert_difficulty maps
+    task_id -> the expert's minimum obstacle distance (None: no bin).
+    """
     tables = {a: _by_task(a, rs) for a, rs in _records(results, dt).items()}
     common = common_successes(tables)
     difficulty = {str(k): difficulty_bin(d) for k, d in (expert_difficulty or {}).items()}

@@ -8,11 +8,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from pipelines.evaluation import paper  # noqa: E402
-from pipelines.evaluation.metrics import BINS, check_document  # noqa: E402
+from pipelines.evaluation import paper
+from pipelines.evaluation.metrics import BINS, check_document
 
 OUTCOME_MARKERS = {"success": "o", "collision": "X", "timeout": "s"}
 SUCCESS_RADIUS_M = 0.3

@@ -63,7 +63,7 @@ def pyrender_scene(scene: trimesh.Scene) -> pyrender.Scene:
 class Renderer:
     """Renders the robot's view; the pyrender scene and GL context are built once, per frame only the pose moves.
 
-    With `depth=True`, `render` returns `(rgb, depth)` from one pass. `lit=False` renders the
+    With `depth=True`, `render` returns `(rgb, depth)`. `lit=False` renders the
     surface colours unshaded (exact scene colours, for checks and segmentation-like images).
     """
 
@@ -79,27 +79,27 @@ class Renderer:
         # A headlight: child of the camera node, so moving the camera moves it too.
         light = pyrender.Node(light=pyrender.DirectionalLight(color=np.ones(3), intensity=HEADLIGHT_INTENSITY))
         self._scene.add_node(light, parent_node=self._camera)
+        self._all_meshes = {node: 255 for node in self._scene.mesh_nodes}
         self._gl = pyrender.OffscreenRenderer(spec.width, spec.height)
 
-    def _render(self, x: float, y: float, phi: float, flags) -> tuple[np.ndarray, np.ndarray] | np.ndarray:
+    def _render(self, x: float, y: float, phi: float, flags, seg_node_map=None):
         if self._gl is None:
             raise RuntimeError("Renderer is closed")
         self._scene.set_pose(self._camera, camera_pose(self.spec, x, y, phi))
-        return self._gl.render(self._scene, flags=flags)
-
-    def render_rgbd(self, x: float, y: float, phi: float) -> tuple[np.ndarray, np.ndarray]:
-        """Colour uint8 (H, W, 3) and depth float32 (H, W) from one pass."""
-        color, depth = self._render(x, y, phi, self._flags)
-        return np.ascontiguousarray(color[..., :3]), _depth_m(depth)
+        return self._gl.render(self._scene, flags=flags, seg_node_map=seg_node_map)
 
     def render(self, x: float, y: float, phi: float):
         """The view of a robot at (x, y) with heading phi: uint8 (H, W, 3), or (rgb, depth) if depth=True."""
-        rgb, depth = self.render_rgbd(x, y, phi)
-        return (rgb, depth) if self.depth else rgb
+        color, _ = self._render(x, y, phi, self._flags)
+        rgb = np.ascontiguousarray(color[..., :3])
+        return (rgb, self.render_depth(x, y, phi)) if self.depth else rgb
 
     def render_depth(self, x: float, y: float, phi: float) -> np.ndarray:
-        """Depth float32 (H, W) in metres along the optical axis (z-depth); inf where nothing is hit."""
-        return _depth_m(self._render(x, y, phi, pyrender.RenderFlags.DEPTH_ONLY))
+        """Depth float32 (H, W) in metres along the optical axis (z-depth) at pixel centres; inf where empty."""
+        # SEG turns multisampling off, so depth is taken at pixel centres rather than at an MSAA sample.
+        flags = pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.SEG
+        depth = self._render(x, y, phi, flags, seg_node_map=self._all_meshes)
+        return np.where(depth > 0, depth, np.inf).astype(np.float32)
 
     def close(self) -> None:
         """Free the GL context; the renderer cannot be used afterwards."""
@@ -112,11 +112,6 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _depth_m(depth: np.ndarray) -> np.ndarray:
-    """pyrender's z-depth with its 0 for empty pixels replaced by inf."""
-    return np.where(depth > 0, depth, np.inf).astype(np.float32)
 
 
 _RENDERERS: OrderedDict = OrderedDict()

@@ -35,6 +35,8 @@ def grid_rectangles(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     _, ends = np.nonzero(change[:, 1:] & (keys >= 0))
     ends = ends + 1
     run_keys = keys[rows, starts].astype(np.int64)
+    if rows.size == 0:
+        return np.zeros((0, 4), np.int64), run_keys
     order = np.lexsort((rows, ends, starts, run_keys))
     rows, starts, ends, run_keys = rows[order], starts[order], ends[order], run_keys[order]
     new = np.ones(rows.size, bool)

@@ -6,9 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from pipelines.evaluation.metrics import (aggregate, check_document, difficulty_bin,
-                                          episode_metrics, mean_abs_acceleration, mean_abs_jerk,
-                                          metrics_document, sweep)
+from pipelines.evaluation.metrics import (
+    aggregate,
+    check_document,
+    difficulty_bin,
+    episode_metrics,
+    mean_abs_acceleration,
+    mean_abs_jerk,
+    metrics_document,
+    sweep,
+)
 
 DT = 0.05
 

@@ -6,8 +6,11 @@ from PIL import Image
 
 from pipelines.evaluation import paper
 from pipelines.evaluation.metrics import metrics_document
-from pipelines.evaluation.plots import (plot_success_by_difficulty, plot_success_vs_frequency,
-                                        plot_trajectories)
+from pipelines.evaluation.plots import (
+    plot_success_by_difficulty,
+    plot_success_vs_frequency,
+    plot_trajectories,
+)
 
 
 @pytest.fixture

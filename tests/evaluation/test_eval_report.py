@@ -7,8 +7,12 @@ import pytest
 
 from pipelines.evaluation import paper
 from pipelines.evaluation.metrics import metrics_document
-from pipelines.evaluation.report import (comparison_table, difficulty_table, frequency_table,
-                                         write_report)
+from pipelines.evaluation.report import (
+    comparison_table,
+    difficulty_table,
+    frequency_table,
+    write_report,
+)
 
 
 @pytest.fixture

@@ -16,6 +16,12 @@ def room(nx: int, ny: int) -> np.ndarray:
 
 
 @pytest.fixture(scope="session")
+def room_map():
+    """Factory: an OccupancyMap of an nx by ny cell room with border walls."""
+    return lambda nx, ny, name: OccupancyMap(room(nx, ny), RES, name=name)
+
+
+@pytest.fixture(scope="session")
 def corridor():
     """6 m x 2 m room with border walls (wall cell centres at x = 0.025, 5.975 and y = 0.025, 1.975)."""
     return OccupancyMap(room(120, 40), RES, name="corridor")
@@ -35,3 +41,11 @@ def sealed_rooms():
     occ = room(120, 60)
     occ[:, 60:62] = True
     return OccupancyMap(occ, RES, name="sealed")
+
+
+@pytest.fixture(scope="session")
+def pillar_room():
+    """5 m square room with a 1 m square pillar in the middle: most start-goal pairs see each other."""
+    occ = room(100, 100)
+    occ[40:60, 40:60] = True
+    return OccupancyMap(occ, RES, name="pillar")

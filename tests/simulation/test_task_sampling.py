@@ -8,13 +8,11 @@ import pytest
 from pipelines.simulation import Task, TaskError, TaskRules, sample_tasks, validate_task
 from pipelines.world.occupancy import OccupancyMap
 
-from conftest import RES, room
-
 
 def brute_clearance(map: OccupancyMap, xy) -> float:
     """Distance from a point to the nearest occupied cell centre minus the robot radius (by hand)."""
     iy, ix = np.nonzero(map.occupied)
-    cx, cy = (ix + 0.5) * RES, (iy + 0.5) * RES
+    cx, cy = (ix + 0.5) * map.resolution, (iy + 0.5) * map.resolution
     return float(np.hypot(cx - xy[0], cy - xy[1]).min()) - map.robot_radius
 
 
@@ -38,16 +36,16 @@ def test_tasks_respect_clearance_and_distance_rules(two_rooms, tasks):
         validate_task(two_rooms, t)
 
 
-def test_detour_rule_rejects_straight_tasks(two_rooms, tasks):
-    # detour > u with u ~ U(0, 0.5) means P(detour < 0.1) <= P(u < 0.1) = 0.2
+def test_detour_rule_rejects_straight_tasks(pillar_room):
+    # detour > u with u ~ U(0, 0.5) means P(detour < 0.1) <= P(u < 0.1) = 0.2; without the rule
+    # most pairs in this room see each other (detour ~ 0)
     def short_detours(ts):
-        d = [two_rooms.geodesic_at(t.goal, np.array(t.start[:2])) - np.hypot(t.goal[0] - t.start[0],
-             t.goal[1] - t.start[1]) for t in ts]
+        d = [pillar_room.geodesic_at(t.goal, np.array(t.start[:2]))
+             - np.hypot(t.goal[0] - t.start[0], t.goal[1] - t.start[1]) for t in ts]
         return np.mean(np.array(d) < 0.1)
 
-    assert short_detours(tasks) <= 0.35
-    unconstrained = sample_tasks(two_rooms, 40, seed=3, rules=TaskRules(detour_max=0.0))
-    assert short_detours(unconstrained) >= 0.5
+    assert short_detours(sample_tasks(pillar_room, 40, seed=3)) <= 0.35
+    assert short_detours(sample_tasks(pillar_room, 40, seed=3, rules=TaskRules(detour_max=0.0))) >= 0.5
 
 
 def test_headings_cover_the_circle(tasks):
@@ -67,11 +65,11 @@ def test_task_ids_and_building_name(two_rooms, tasks):
     assert all(t.building == "area1" for t in named)
 
 
-def test_no_room_for_tasks_is_a_clear_error():
-    tiny = OccupancyMap(room(20, 20), RES, name="closet")  # 1 m square: nothing 0.68 m from walls
+def test_no_room_for_tasks_is_a_clear_error(room_map):
+    tiny = room_map(20, 20, "closet")  # 1 m square: nothing 0.68 m from walls
     with pytest.raises(TaskError, match="closet: no cell"):
         sample_tasks(tiny, 3, seed=0)
-    small = OccupancyMap(room(34, 34), RES, name="box")  # free core ~0.3 m across < min_geodesic
+    small = room_map(34, 34, "box")  # free core ~0.3 m across < min_geodesic
     with pytest.raises(TaskError, match=r"box: found only 0 of 3 tasks after 60 start attempts"):
         sample_tasks(small, 3, seed=0)
 

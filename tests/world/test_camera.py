@@ -44,7 +44,7 @@ MARKERS = [(1.2, 0.4), (2.0, -0.6), (0.9, 0.0)]
 
 @pytest.mark.parametrize("pose,marker", list(zip(POSES, MARKERS)))
 def test_floor_marker_lands_where_floor_to_pixel_says(room, pose, marker):
-    half = 0.05
+    half = 0.1
     centre = robot_to_world(pose, marker)
     scene = extrude(room, seed=0)
     lo, hi = centre - half, centre + half

@@ -1,0 +1,1 @@
+"""Learning: navigation networks, shard datasets, augmentation, training with checkpoints."""

@@ -1,0 +1,425 @@
+"""Training: MSE + Adam over shard datasets, resumable checkpoints, per-epoch metrics, DDP, export."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from itertools import islice
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader, DistributedSampler, Sampler, Subset
+from tqdm import tqdm
+
+from pipelines.datasets import DatasetError
+from pipelines.learning.augment import AugmentSpec, augment
+from pipelines.learning.checkpoints import last_checkpoint, load_checkpoint, save_checkpoint
+from pipelines.learning.data import TARGET, ShardDataset
+from pipelines.learning.models import ModelConfig, NavNet
+
+EXPORT_FORMAT = "reachnav.navnet"
+EXPORT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """Plain training arguments (defaults from REFERENCE.md: batch 48, Adam lr 1e-4, wd 1e-6)."""
+
+    head: str = "wayptnav"
+    backbone: str = "small"
+    image_size: int | None = None  # None: the backbone's default (small 64, resnet50 224)
+    batch_size: int = 48
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    epochs: int = 10
+    max_steps: int | None = None  # overrides epochs when given
+    seed: int = 0
+    augment_prob: float = 0.5
+    num_workers: int = 0
+    device: str = "auto"  # 'auto' | 'cpu' | 'cuda' | 'cuda:N'
+    backbone_weights: str | None = None
+    checkpoint_every: int = 500  # steps; a checkpoint is also written at every epoch end
+    amp: bool = True  # bfloat16 autocast on CUDA (ignored on the CPU)
+
+
+class _Skip(Sampler):
+    """A sampler without its first `skip` indices (resuming inside an epoch)."""
+
+    def __init__(self, base: Sampler, skip: int):
+        self.base, self.skip = base, skip
+
+    def __iter__(self):
+        return islice(iter(self.base), self.skip, None)
+
+    def __len__(self) -> int:
+        return max(0, len(self.base) - self.skip)
+
+
+@dataclass
+class _Dist:
+    """Process-group facts of this process."""
+
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+    owns_group: bool = False
+
+
+def _setup_dist(device: str) -> _Dist:
+    """Join the torchrun process group when WORLD_SIZE > 1 (gloo on the CPU, nccl on CUDA)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return _Dist()
+    owns = not dist.is_initialized()
+    if owns:
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return _Dist(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")), owns)
+
+
+def _device(spec: TrainSpec, local_rank: int) -> str:
+    """Resolve 'auto' to cuda:LOCAL_RANK when a GPU is present, else cpu."""
+    if spec.device == "auto":
+        return f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu"
+    if spec.device == "cuda":
+        return f"cuda:{local_rank}"
+    return spec.device
+
+
+def _check_stats(stats: dict, head: str) -> None:
+    """The statistics must cover the inputs and the head's target."""
+    need = ["image", "goal", "speed", TARGET[head]]
+    missing = [k for k in need if k not in stats or "mean" not in stats[k]]
+    if missing:
+        raise DatasetError(f"normalisation statistics lack {missing} (have {sorted(stats)}) for head '{head}'")
+
+
+def _datasets(spec: TrainSpec, train_shards, val_shards, split: dict | None):
+    """Train and validation datasets; clear errors for a wrong kind of dataset or an empty split."""
+    train_eps = split.get("train_episodes") if split else None
+    val_eps = split.get("val_episodes") if split else None
+    train_ds = ShardDataset(train_shards, spec.head, train_eps)
+    val_ds = ShardDataset(val_shards, spec.head, val_eps)
+    for name, ds in (("training", train_ds), ("validation", val_ds)):
+        if len(ds) == 0:
+            raise DatasetError(f"the {name} split is empty ({len(ds.paths)} shards, episode filter applied)")
+    if train_ds.image_shape != val_ds.image_shape or train_ds.target_shape != val_ds.target_shape:
+        raise DatasetError("training and validation shards have different image or target shapes")
+    return train_ds, val_ds
+
+
+def _mean_baseline(model: NavNet, train_ds: ShardDataset, val_ds: ShardDataset) -> float:
+    """Validation MSE (normalised target space) of always predicting the training target mean."""
+    with torch.no_grad():
+        t = model.encode(torch.from_numpy(train_ds.targets()).float())
+        v = model.encode(torch.from_numpy(val_ds.targets()).float())
+    return float(((v - t.mean(0)) ** 2).mean())
+
+
+def _loader(ds, batch: int, sampler, workers: int, seed: int, pin: bool, drop_last: bool) -> DataLoader:
+    """A DataLoader with its own generator (keeps the global RNG untouched, for exact resumes)."""
+    return DataLoader(
+        ds,
+        batch_size=batch,
+        sampler=sampler,
+        num_workers=workers,
+        drop_last=drop_last,
+        pin_memory=pin,
+        generator=torch.Generator().manual_seed(seed),
+        persistent_workers=False,
+    )
+
+
+def _to(batch: dict, device: str) -> dict:
+    """Move a batch to the device."""
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _loss(model, batch: dict, device: str, amp: bool, aug: AugmentSpec | None, gen) -> torch.Tensor:
+    """MSE in the normalised target space (images distorted when aug is given)."""
+    core = model.module if hasattr(model, "module") else model
+    image = batch["image"]
+    if aug is not None:
+        image = augment(image.permute(0, 3, 1, 2).float() / 255.0, aug, gen)
+    with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp and device.startswith("cuda")):
+        out = model(image, batch["goal"], batch["speed"])
+    return torch.mean((out.float() - core.encode(batch["target"].float())) ** 2)
+
+
+def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
+    """Mean validation MSE over all ranks (each rank takes every world-th sample)."""
+    model.eval()
+    subset = Subset(val_ds, list(range(d.rank, len(val_ds), d.world)))
+    loader = _loader(subset, spec.batch_size, None, spec.num_workers, spec.seed, device != "cpu", False)
+    sums = torch.zeros(2, dtype=torch.float64, device=device)
+    with torch.no_grad():
+        for batch in loader:
+            batch = _to(batch, device)
+            n = batch["image"].shape[0]
+            sums += torch.tensor([_loss(model, batch, device, spec.amp, None, None).item() * n, n], device=device)
+    if d.world > 1:
+        dist.all_reduce(sums)
+    model.train()
+    return float(sums[0] / sums[1])
+
+
+def _rng_state(device: str) -> dict:
+    """Global torch RNG states (CPU and, when used, CUDA)."""
+    state = {"cpu": torch.get_rng_state()}
+    if device.startswith("cuda"):
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def _set_rng_state(state: dict, device: str) -> None:
+    """Restore _rng_state output."""
+    torch.set_rng_state(state["cpu"])
+    if "cuda" in state and device.startswith("cuda"):
+        torch.cuda.set_rng_state(state["cuda"], device)
+
+
+def _gather(obj, d: _Dist) -> list:
+    """One object per rank (only rank 0's view matters)."""
+    if d.world == 1:
+        return [obj]
+    out = [None] * d.world
+    dist.all_gather_object(out, obj)
+    return out
+
+
+def plot_loss_curve(metrics_path, png_path) -> None:
+    """Train / validation / mean-baseline loss per epoch, drawn from metrics.jsonl."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in Path(metrics_path).read_text().splitlines() if line.strip()]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ep = [r["epoch"] for r in rows]
+    for key, style in (("train_loss", "-o"), ("val_loss", "-s"), ("val_loss_mean_baseline", "--")):
+        ax.plot(ep, [r[key] for r in rows], style, label=key)
+    ax.set(xlabel="epoch", ylabel="MSE (normalised targets)", yscale="log", title="training")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+
+
+def export_model(path, model: NavNet, stats: dict, extra: dict) -> None:
+    """Write a self-describing model file: format, version, config, head, stats, weights, extras."""
+    payload = {
+        "format": EXPORT_FORMAT,
+        "format_version": EXPORT_VERSION,
+        "config": model.config.to_dict(),
+        "head": model.config.head,
+        "stats": stats,
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        **extra,
+    }
+    tmp = Path(str(path) + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_exported(path, device: str = "cpu") -> NavNet:
+    """A model from export_model in eval mode; its metadata (without weights) is `model.exported`."""
+    payload = torch.load(path, map_location=device, weights_only=False)
+    if not isinstance(payload, dict) or payload.get("format") != EXPORT_FORMAT:
+        raise ValueError(f"{path}: not a {EXPORT_FORMAT} export")
+    if payload["format_version"] > EXPORT_VERSION:
+        raise ValueError(f"{path}: format version {payload['format_version']} is newer than {EXPORT_VERSION}")
+    model = NavNet(ModelConfig(**payload["config"]), payload["stats"])
+    model.load_state_dict(payload["state_dict"])
+    model.exported = {k: v for k, v in payload.items() if k != "state_dict"}
+    return model.to(device).eval()
+
+
+RUN_KNOBS = ("num_workers", "device", "checkpoint_every", "epochs", "max_steps")  # may change on resume
+
+
+def _fixed(spec: dict) -> dict:
+    """The spec fields a resumed run must share with its checkpoint."""
+    return {k: v for k, v in spec.items() if k not in RUN_KNOBS}
+
+
+def _resume(out_dir, spec: TrainSpec, config: ModelConfig, model, opt, gen, device: str, d: _Dist) -> dict:
+    """Restore a run from its LAST checkpoint; returns the loop position (fresh run: zeros)."""
+    path = last_checkpoint(out_dir)
+    if path is None:
+        return {"step": 0, "epoch": 0, "loss_sum": 0.0, "loss_steps": 0, "history": [], "from": None}
+    ck = load_checkpoint(path)
+    if _fixed(ck["spec"]) != _fixed(asdict(spec)) or ck["config"] != config.to_dict():
+        raise ValueError(f"{path}: checkpoint of a different spec/config; use another out_dir")
+    model.load_state_dict(ck["model"])
+    opt.load_state_dict(ck["optimizer"])
+    ranks = ck["rng"]
+    mine = ranks[d.rank] if len(ranks) == d.world else ranks[0]
+    _set_rng_state(mine["torch"], device)
+    gen.set_state(mine["augment"])
+    return {**ck["position"], "history": ck["history"], "from": str(path)}
+
+
+def _save(out_dir, spec, config, model, opt, gen, device, d: _Dist, position: dict, history) -> None:
+    """Checkpoint (rank 0 writes; all ranks contribute RNG states)."""
+    rng = _gather({"torch": _rng_state(device), "augment": gen.get_state()}, d)
+    if d.rank == 0:
+        rng = [{"torch": {k: v.cpu() for k, v in r["torch"].items()}, "augment": r["augment"]} for r in rng]
+        core = model.module if hasattr(model, "module") else model
+        state = {
+            "spec": asdict(spec),
+            "config": config.to_dict(),
+            "model": core.state_dict(),
+            "optimizer": opt.state_dict(),
+            "rng": rng,
+            "position": position,
+            "history": list(history),
+        }
+        save_checkpoint(out_dir, position["step"], state)
+
+
+def train(
+    spec: TrainSpec,
+    train_shards,
+    val_shards,
+    stats: dict,
+    out_dir,
+    progress: bool = True,
+    split: dict | None = None,
+    halt_after: int | None = None,
+) -> dict:
+    """Train (or resume training in out_dir) and export out_dir/model.pt; returns a summary dict.
+
+    split: optional split_by_episode result applied to the shard lists (recorded in the export).
+    halt_after: stop after this many steps of this call without saving, as a kill would (tests).
+    """
+    out_dir = Path(out_dir)
+    d = _setup_dist(spec.device if spec.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+    try:
+        return _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d)
+    finally:
+        if d.owns_group:
+            dist.destroy_process_group()
+
+
+def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist) -> dict:
+    """train() inside the process group."""
+    device = _device(spec, d.local_rank)
+    _check_stats(stats, spec.head)
+    train_ds, val_ds = _datasets(spec, train_shards, val_shards, split)
+    horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
+    config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
+    spe = len(train_ds) // d.world // spec.batch_size
+    if spe == 0:
+        raise DatasetError(f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}")
+    total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
+    epochs = math.ceil(total / spe)
+
+    torch.manual_seed(spec.seed)
+    model = NavNet(config, stats, spec.backbone_weights)  # weights errors surface here
+    baseline = _mean_baseline(model, train_ds, val_ds)
+    model = model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=spec.lr, weight_decay=spec.weight_decay)
+    gen = torch.Generator().manual_seed(spec.seed * 1000 + d.rank)
+    torch.manual_seed(spec.seed * 1000 + d.rank + 1)  # per-rank dropout streams
+    pos = _resume(out_dir, spec, config, model, opt, gen, device, d)
+    history = pos.pop("history")
+    resumed_from = pos.pop("from")
+    if d.rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_metrics(out_dir, history)
+    net = torch.nn.parallel.DistributedDataParallel(model) if d.world > 1 else model
+    if device.startswith("cuda"):
+        torch.backends.cudnn.benchmark = True
+    aug = AugmentSpec(prob=spec.augment_prob) if spec.augment_prob > 0 else None
+
+    step, done_now = pos["step"], 0
+    bar = tqdm(total=total, initial=step, disable=not progress or d.rank != 0, desc=f"train {spec.head}")
+    timing = {"wait": 0.0, "compute": 0.0, "samples": 0}
+    net.train()
+    for epoch in range(pos["epoch"], epochs):
+        sampler = DistributedSampler(train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True)
+        sampler.set_epoch(epoch)
+        skip = (step - epoch * spe) * spec.batch_size
+        loader = _loader(train_ds, spec.batch_size, _Skip(sampler, skip), spec.num_workers, spec.seed + epoch,
+                         device != "cpu", True)
+        t0 = time.perf_counter()
+        for batch in loader:
+            t1 = time.perf_counter()
+            loss = _loss(net, _to(batch, device), device, spec.amp, aug, gen)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            value = loss.item()
+            pos["loss_sum"] += value
+            pos["loss_steps"] += 1
+            step, done_now = step + 1, done_now + 1
+            t2 = time.perf_counter()
+            timing["wait"] += t1 - t0
+            timing["compute"] += t2 - t1
+            timing["samples"] += spec.batch_size * d.world
+            bar.update(1)
+            bar.set_postfix(loss=f"{value:.4f}", sps=f"{spec.batch_size * d.world / (t2 - t0):.0f}",
+                            wait=f"{t1 - t0:.3f}s")
+            t0 = t2
+            if halt_after is not None and done_now >= halt_after:
+                bar.close()
+                return {"halted": True, "steps": step}
+            if step >= total:
+                break
+            if step % spec.checkpoint_every == 0 and step % spe != 0:
+                _save(out_dir, spec, config, net, opt, gen, device, d, {**pos, "step": step, "epoch": epoch}, history)
+        val = _validate(net, val_ds, spec, device, d)
+        row = {
+            "epoch": epoch + 1 if step % spe == 0 else round(step / spe, 3),
+            "step": step,
+            "train_loss": pos["loss_sum"] / max(pos["loss_steps"], 1),
+            "val_loss": val,
+            "val_loss_mean_baseline": baseline,
+            "time": time.time(),
+        }
+        history.append(row)
+        pos.update(loss_sum=0.0, loss_steps=0)
+        if d.rank == 0:
+            _write_metrics(out_dir, history)
+            plot_loss_curve(out_dir / "metrics.jsonl", out_dir / "loss_curve.png")
+        _save(out_dir, spec, config, net, opt, gen, device, d, {**pos, "step": step, "epoch": epoch + 1}, history)
+        if step >= total:
+            break
+    bar.close()
+    busy = timing["wait"] + timing["compute"]
+    summary = {
+        "halted": False,
+        "steps": step,
+        "epochs": history[-1]["epoch"] if history else 0,
+        "train_samples": len(train_ds),
+        "val_samples": len(val_ds),
+        "final_train_loss": history[-1]["train_loss"],
+        "final_val_loss": history[-1]["val_loss"],
+        "val_loss_mean_baseline": baseline,
+        "samples_per_s": timing["samples"] / busy if busy else None,
+        "data_wait_fraction": timing["wait"] / busy if busy else None,
+        "device": device,
+        "world_size": d.world,
+        "resumed_from": resumed_from,
+        "backbone_weights": spec.backbone_weights,
+        "split": split,
+        "model_path": str(out_dir / "model.pt"),
+        "metrics_path": str(out_dir / "metrics.jsonl"),
+        "plot_path": str(out_dir / "loss_curve.png"),
+    }
+    if d.rank == 0:
+        extra = {"spec": asdict(spec), "split": split, "summary": summary, "train_shards": list(map(str, train_shards)),
+                 "val_shards": list(map(str, val_shards))}
+        export_model(out_dir / "model.pt", model, stats, extra)
+    return summary
+
+
+def _write_metrics(out_dir: Path, history: list) -> None:
+    """Rewrite metrics.jsonl from the history (a resumed run drops lines past its checkpoint)."""
+    tmp = out_dir / "metrics.jsonl.tmp"
+    tmp.write_text("".join(json.dumps(r) + "\n" for r in history))
+    os.replace(tmp, out_dir / "metrics.jsonl")

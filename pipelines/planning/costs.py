@@ -1,0 +1,184 @@
+"""Trajectory costs of the MPC expert: ReachabilityCost (TTR, TTC) and LB-WayPtNav's HeuristicCost.
+
+Both score candidate trajectories given as robot-frame states (M, S, 4: x, y, v, phi) by the
+mean over the S steps of a per-state cost at the states moved to the world frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numba
+import numpy as np
+from scipy import ndimage
+
+from pipelines.dynamics import wrap_angle
+from pipelines.interpolation import bilinear, quadrilinear
+
+VALUE_CAP = 100.0  # TTC_max, and TTR where the goal is unreachable (s)
+GOAL_TOLERANCE_M = 1e-6
+
+
+@numba.njit(cache=True, inline="always")
+def _to_world(pose, xr, yr, phr):
+    """A robot-frame point (xr, yr, phr) in the world frame of a robot at pose (x, y, phi)."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    return pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, wrap_angle(pose[2] + phr)
+
+
+@numba.njit(cache=True, parallel=True)
+def reachability_costs(states, pose, ttr, ttr_lo, ttr_step, ttr_cap, ttc, ttc_lo, ttc_step,
+                       ttc_cap, alpha, ttc_max):
+    """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups."""
+    m, n = states.shape[0], states.shape[1]
+    out = np.empty(m)
+    for i in numba.prange(m):
+        acc = 0.0
+        for k in range(n):
+            x, y, phi = _to_world(pose, states[i, k, 0], states[i, k, 1], states[i, k, 3])
+            v = states[i, k, 2]
+            acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
+            acc += alpha * (ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap))
+        out[i] = acc / n
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def heuristic_costs(states, pose, sdist, geo, dir_x, dir_y, x0, y0, res, sdist_out, geo_out,
+                    margin, obstacle_scale, goal_weight, angle_weight):
+    """Mean over steps of (max(0, margin - d_obs) / scale)^3 + wg d_goal^2 + wa |phi - phi_goal|."""
+    m, n = states.shape[0], states.shape[1]
+    out = np.empty(m)
+    for i in numba.prange(m):
+        acc = 0.0
+        for k in range(n):
+            x, y, phi = _to_world(pose, states[i, k, 0], states[i, k, 1], states[i, k, 3])
+            d_obs = bilinear(sdist, x0, y0, res, x, y, sdist_out)
+            d_goal = bilinear(geo, x0, y0, res, x, y, geo_out)
+            gx = bilinear(dir_x, x0, y0, res, x, y, 0.0)
+            gy = bilinear(dir_y, x0, y0, res, x, y, 0.0)
+            intrusion = max(0.0, margin - d_obs) / obstacle_scale
+            heading_error = abs(wrap_angle(phi - np.arctan2(gy, gx)))
+            acc += intrusion ** 3 + goal_weight * d_goal ** 2 + angle_weight * heading_error
+        out[i] = acc / n
+    return out
+
+
+def value_arrays(vf, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(values float32 [ix, iy, iv, iphi], lo (4,), spacing (4,)) of anything shaped like a ValueFunction."""
+    try:
+        values, lo, spacing = vf.values, vf.grid.lo, vf.grid.spacing
+    except AttributeError as err:
+        raise TypeError(f"{name}: expected an object with .values, .grid.lo, .grid.spacing ({err})") from None
+    values = np.ascontiguousarray(values, dtype=np.float32)
+    lo = np.ascontiguousarray(lo, dtype=np.float64)
+    spacing = np.ascontiguousarray(spacing, dtype=np.float64)
+    if values.ndim != 4 or lo.shape != (4,) or spacing.shape != (4,) or np.any(spacing <= 0):
+        raise ValueError(f"{name}: need 4D values and length-4 lo, spacing > 0; got {values.shape}, "
+                         f"{lo.shape}, {spacing}")
+    return values, lo, spacing
+
+
+@dataclass(frozen=True, eq=False)
+class ReachabilityCost:
+    """TTR(z) + alpha (ttc_max - TTC(z)): the paper's cost, and nothing more (no goal-distance term).
+
+    The TTR belongs to one goal; `goal_xy` (if given) is checked against the planner's goal, and
+    `with_goal(goal_xy, ttr)` swaps in the TTR of a new goal.
+    """
+
+    ttr: object
+    ttc: object
+    alpha: float = 30.0
+    ttc_max: float = VALUE_CAP
+    ttr_cap: float = VALUE_CAP
+    ttc_cap: float = VALUE_CAP
+    goal_xy: tuple[float, float] | None = None
+    _ttr: tuple = field(init=False, repr=False)
+    _ttc: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "_ttr", value_arrays(self.ttr, "ReachabilityCost.ttr"))
+        object.__setattr__(self, "_ttc", value_arrays(self.ttc, "ReachabilityCost.ttc"))
+
+    def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
+        """The same cost with the TTR solved for another goal."""
+        return replace(self, ttr=ttr, goal_xy=(float(goal_xy[0]), float(goal_xy[1])))
+
+    def for_goal(self, goal_xy) -> ReachabilityCost:
+        """This cost if its TTR is for goal_xy (or its goal is unknown); an error otherwise."""
+        if self.goal_xy is not None and np.hypot(goal_xy[0] - self.goal_xy[0],
+                                                 goal_xy[1] - self.goal_xy[1]) > GOAL_TOLERANCE_M:
+            raise ValueError(f"ReachabilityCost: TTR was solved for goal {self.goal_xy}, planning asked "
+                             f"for {tuple(goal_xy)}; call with_goal (Expert.set_goal) with its TTR")
+        return self
+
+    def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
+        (r, rlo, rst), (c, clo, cst) = self._ttr, self._ttc
+        return reachability_costs(states, np.asarray(pose, np.float64), r, rlo, rst, float(self.ttr_cap),
+                                  c, clo, cst, float(self.ttc_cap), float(self.alpha),
+                                  float(self.ttc_max))
+
+
+@dataclass(frozen=True, eq=False)
+class HeuristicCost:
+    """LB-WayPtNav's cost: (max(0, 0.5 - d_obs) / 0.2)^3 + 0.08 d_goal^2 + 0.008 |phi - phi_goal|.
+
+    d_obs is the map's signed distance to the dilated obstacles; d_goal its fast-marching geodesic
+    distance to the goal; phi_goal the direction of steepest descent of that geodesic distance
+    (as LB-WayPtNav's fmm angle map): the way the shortest path leaves each point, which bends
+    around walls, where the straight line to the goal would point into them. Direction fields
+    are interpolated as unit-vector components, so the angle does not jump at +-pi.
+    """
+
+    map: object
+    goal_xy: tuple[float, float]
+    margin: float = 0.5
+    obstacle_scale: float = 0.2
+    goal_weight: float = 0.08
+    angle_weight: float = 0.008
+    _fields: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "goal_xy", (float(self.goal_xy[0]), float(self.goal_xy[1])))
+        object.__setattr__(self, "_fields", goal_fields(self.map, self.goal_xy))
+
+    def with_goal(self, goal_xy, ttr=None) -> HeuristicCost:
+        """The same cost for another goal (ttr is ignored; accepted for a common signature)."""
+        return replace(self, goal_xy=goal_xy)
+
+    def for_goal(self, goal_xy) -> HeuristicCost:
+        """This cost, or a new one when goal_xy differs from its goal."""
+        if np.hypot(goal_xy[0] - self.goal_xy[0], goal_xy[1] - self.goal_xy[1]) <= GOAL_TOLERANCE_M:
+            return self
+        return self.with_goal(goal_xy)
+
+    def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
+        sdist, geo, dx, dy, geo_out = self._fields
+        m = self.map
+        return heuristic_costs(states, np.asarray(pose, np.float64), sdist, geo, dx, dy,
+                               float(m.origin[0]), float(m.origin[1]), float(m.resolution),
+                               -float(m.robot_radius), geo_out, float(self.margin),
+                               float(self.obstacle_scale), float(self.goal_weight),
+                               float(self.angle_weight))
+
+
+def goal_fields(occupancy, goal_xy) -> tuple:
+    """(signed distance, filled geodesic distance, descent direction x, y, value outside the map).
+
+    Cells where the geodesic is infinite (obstacles, cut-off pockets) take the nearest finite
+    cell's value plus the distance to it, so interpolation stays finite beside walls; staying out
+    of obstacles is the d_obs term's job.
+    """
+    res = float(occupancy.resolution)
+    geo = np.asarray(occupancy.geodesic_distance(goal_xy), dtype=np.float64)
+    finite = np.isfinite(geo)
+    dist, (iy, ix) = ndimage.distance_transform_edt(~finite, return_indices=True)
+    filled = np.where(finite, geo, geo[iy, ix] + dist * res)
+    gy, gx = np.gradient(filled, res)
+    norm = np.hypot(gx, gy)
+    norm[norm == 0] = 1.0
+    sdist = np.ascontiguousarray(occupancy.signed_distance, dtype=np.float64)
+    return sdist, np.ascontiguousarray(filled), -gx / norm, -gy / norm, float(filled.max())

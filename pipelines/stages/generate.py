@@ -1,0 +1,299 @@
+"""`reachnav generate`: MPC experts drive the robot on every task; each replan becomes a sample."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from pipelines.config import Config
+from pipelines.dynamics import DT
+from pipelines.stages import common
+from pipelines.stages.compute_values import value_map_path
+from pipelines.stages.plan import EXPERT_VARIANT
+from pipelines.stages.units import Unit, run_units
+from pipelines.store import EPISODES, Artifact
+
+SHARD = "shard.zarr"
+TRAJECTORIES = "trajectories.npz"
+
+
+def run(session, force: bool = False):
+    """Generate one dataset per configured expert; yields closing lines."""
+    plan = common.plan_for(session)
+    for expert, art in plan.generate.items():
+        values = plan.values[EXPERT_VARIANT[expert]]
+        yield generate_dataset(session, expert, art, values, plan.values["dstb"], force)
+
+
+def generate_dataset(session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact,
+                     force: bool) -> str:
+    """Roll one expert out over the training tasks into shards, then write the manifest."""
+    cfg: Config = session.config
+    how = "reachnav compute-values"
+    common.require(values, f"the value maps for the {expert} expert", how)
+    tasks = [t for t in common.require(tasks_art, "the tasks", how)["tasks"] if t["split"] == "train"]
+    if force:
+        art.reset()
+    if art.done:
+        return common.skip_line(f"generate [{expert}]", art)
+    start = time.perf_counter()
+    with art.lock():
+        units = shard_units(cfg, expert, tasks, values)
+        report = run_units(shard_unit, art, units, workers=session.workers,
+                           scheduler=session.scheduler, progress=session.progress,
+                           desc=f"generate [{expert}]")
+        shards = [_shard_entry(art, u.name, report.results[u.name]) for u in units]
+        episodes = [e for u in units for e in report.results[u.name]["episodes"]]
+        _write_episodes(art.path / EPISODES, episodes)
+        pictures = _pictures(art, cfg, units, episodes)
+        summary = outcome_summary(episodes)
+        art.write_manifest({
+            "expert": expert, "features": _features(cfg), "shards": shards,
+            "normalization": _merge([report.results[u.name]["stats"] for u in units]),
+            "samples": sum(s["samples"] for s in shards), "episodes": len(episodes),
+            "outcomes": summary, "pictures": pictures,
+        }, cfg.to_dict(), {"values": values.key, "tasks": tasks_art.key})
+    wall = time.perf_counter() - start
+    samples = sum(s["samples"] for s in shards)
+    lines = [report.line(f"generate [{expert}]", art.key)
+             + f", {samples} samples ({samples / max(wall, 1e-9):.1f}/s), {wall:.1f} s: {art.path}"]
+    lines += [f"  {b}: {s['success']}/{s['episodes']} success, {s['collision']} collisions, "
+              f"{s['timeout']} timeouts" for b, s in summary.items()]
+    return "\n".join(lines)
+
+
+def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -> list[Unit]:
+    """Consecutive episodes grouped into shards; each shard is a unit with plain-data arguments."""
+    entries = dict(zip([b.name for _, b in common.buildings_of(cfg)],
+                       [e for _, e in common.building_entries(cfg)]))
+    per = cfg.generate.episodes_per_shard
+    units = []
+    for index, first in enumerate(range(0, len(tasks), per)):
+        chunk = tasks[first:first + per]
+        units.append(Unit(f"shard-{index:05d}", {
+            "tasks": chunk, "first_episode": first, "expert": expert,
+            "entries": {t["building"]: entries[t["building"]] for t in chunk},
+            "values_dir": str(values.path), "base_dir": str(cfg.base_dir),
+            "config": cfg.to_dict(), "seed": cfg.generate.seed * 100003 + index,
+        }))
+    return units
+
+
+def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config,
+               seed) -> dict:
+    """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
+    from pipelines.config import _build, Config as ConfigCls
+    from pipelines.datasets import normalization_stats, write_shard
+
+    cfg = _build(ConfigCls, config, "", Path("<artifact config>"))
+    rows, episodes, trajectories = [], [], {}
+    for offset, task in enumerate(tasks):
+        episode_id = first_episode + offset
+        building = common.load_building(entries[task["building"]], base_dir,
+                                        cfg.buildings.resolution, cfg.robot.radius)
+        result = run_expert_episode(cfg, expert, building, task, Path(values_dir), seed + offset)
+        samples = episode_samples(cfg, building, result, episode_id)
+        keep = result.outcome == "success" or cfg.generate.keep_failures
+        if keep:
+            rows.append(samples)
+        trajectories[f"{episode_id}_states"] = result.states.astype(np.float32)
+        trajectories[f"{episode_id}_controls"] = result.controls.astype(np.float32)
+        episodes.append({**_summary(task, result), "episode": episode_id, "seed": seed + offset,
+                         "samples": len(samples["step"]) if keep else 0,
+                         "waypoints": [r["waypoint"].tolist() if r["waypoint"] is not None else None
+                                       for r in result.replans]})
+    columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]} if rows else \
+        empty_columns(cfg)
+    info = write_shard(out / SHARD, columns, {"buildings": sorted(entries), "expert": expert})
+    np.savez_compressed(out / TRAJECTORIES, **trajectories)
+    return {"episodes": episodes, "samples": int(len(columns["step"])), "shard": info,
+            "stats": normalization_stats(columns) if rows else None}
+
+
+def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
+    """The MPC expert of the given kind for one task."""
+    from pipelines.planning.costs import HeuristicCost, ReachabilityCost
+    from pipelines.planning.expert import Expert
+    from pipelines.stages.compute_values import read_value_map
+
+    if expert == "heuristic":
+        cost = HeuristicCost(building.map, task["goal"])
+    else:
+        ttr = read_value_map(values_dir / "units" / f"ttr-{task['task_id']}" / "values.zarr")
+        ttc = read_value_map(values_dir / "units" / f"ttc-{building.name}" / "values.zarr")
+        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=cfg.values.cap)
+    return Expert(cost, limits=common.limits_of(cfg), horizon_s=cfg.generate.horizon_s, dt=DT,
+                  camera=common.camera_of(cfg))
+
+
+def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):
+    """One closed-loop expert episode."""
+    from pipelines.simulation.episode import run_episode
+    from pipelines.simulation.tasks import Task
+
+    planner = make_expert(cfg, expert, building, task, values_dir)
+    return run_episode(planner, building.map, Task.from_dict(task),
+                       replan_steps=replan_steps(cfg.generate.replan_s),
+                       max_time_s=cfg.generate.episode_s, goal_radius=cfg.generate.goal_radius,
+                       limits=common.limits_of(cfg), seed=seed)
+
+
+def replan_steps(period_s: float) -> int:
+    """Simulation steps between replans."""
+    return max(1, int(round(period_s / DT)))
+
+
+def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
+    """One sample per replan: image, speeds, goal and waypoint in the robot frame, controls."""
+    from pipelines.world.camera import renderer_for
+
+    spec = common.camera_of(cfg)
+    renderer = renderer_for(building.name, building.scene, spec)
+    k = replan_steps(cfg.generate.replan_s)
+    replans = result.replans
+    states = np.array([r["state"] for r in replans], dtype=np.float64).reshape(-1, 4)
+    prev_w = [0.0] + [float(r["controls"][-1, 1]) if len(r["controls"]) else 0.0
+                      for r in replans[:-1]]
+    goal = np.asarray(result.task.goal, float)
+    return {
+        "image": np.stack([renderer.render(s[0], s[1], s[3]) for s in states]).astype(np.uint8)
+        if len(states) else np.zeros((0, spec.height, spec.width, 3), np.uint8),
+        "speed": np.column_stack([states[:, 2], prev_w]).astype(np.float32),
+        "goal": to_robot_frame(states, goal[None]).astype(np.float32),
+        "waypoint": np.array([_waypoint(r) for r in replans], np.float32).reshape(-1, 3),
+        "controls": np.stack([_pad(r["controls"], k) for r in replans]).astype(np.float32)
+        if replans else np.zeros((0, k, 2), np.float32),
+        "state": states.astype(np.float32),
+        "episode": np.full(len(replans), episode_id, np.int64),
+        "step": np.array([r["step"] for r in replans], np.int32),
+    }
+
+
+def to_robot_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """World points (N x 2 or 1 x 2) in the robot frame of each state (x forward, y left)."""
+    d = points - states[:, :2]
+    c, s = np.cos(states[:, 3]), np.sin(states[:, 3])
+    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+
+def _waypoint(replan: dict) -> np.ndarray:
+    """The waypoint the expert chose at a replan (zeros when it chose to stop)."""
+    w = replan["waypoint"]
+    return np.zeros(3) if w is None else np.asarray(w, float)
+
+
+def _pad(controls: np.ndarray, k: int) -> np.ndarray:
+    """Controls over exactly k steps: a replan cut short by the episode end repeats its last row."""
+    controls = np.asarray(controls, float).reshape(-1, 2)
+    if len(controls) == 0:
+        return np.zeros((k, 2))
+    return np.concatenate([controls, np.repeat(controls[-1:], k - len(controls), 0)])[:k]
+
+
+def empty_columns(cfg: Config) -> dict:
+    """Zero-length columns for a shard whose episodes all failed (their summaries are still kept)."""
+    k = replan_steps(cfg.generate.replan_s)
+    h, w = cfg.camera.height, cfg.camera.width
+    return {"image": np.zeros((0, h, w, 3), np.uint8), "speed": np.zeros((0, 2), np.float32),
+            "goal": np.zeros((0, 2), np.float32), "waypoint": np.zeros((0, 3), np.float32),
+            "controls": np.zeros((0, k, 2), np.float32), "state": np.zeros((0, 4), np.float32),
+            "episode": np.zeros(0, np.int64), "step": np.zeros(0, np.int32)}
+
+
+def _summary(task: dict, result) -> dict:
+    """The episodes.jsonl fields of one episode."""
+    return {"task_id": task["task_id"], "building": task["building"], "start": task["start"],
+            "goal": task["goal"], "outcome": result.outcome, "time_s": float(result.time_s),
+            "min_obstacle_distance_m": float(result.min_obstacle_distance_m)}
+
+
+def outcome_summary(episodes: list[dict]) -> dict:
+    """Success, collisions and timeouts per building."""
+    out = {}
+    for b in sorted({e["building"] for e in episodes}):
+        counts = Counter(e["outcome"] for e in episodes if e["building"] == b)
+        out[b] = {"episodes": sum(counts.values()), "success": counts["success"],
+                  "collision": counts["collision"], "timeout": counts["timeout"]}
+    return out
+
+
+def _shard_entry(art: Artifact, name: str, result: dict) -> dict:
+    """The manifest's record of one shard."""
+    eps = [e["episode"] for e in result["episodes"]]
+    return {"path": str((art.unit_path(name) / SHARD).relative_to(art.path)),
+            "samples": result["samples"], "episodes": [min(eps), max(eps)],
+            "buildings": sorted({e["building"] for e in result["episodes"]}),
+            "digest": result["shard"].get("digest")}
+
+
+def _merge(parts: list) -> dict | None:
+    """Normalisation statistics over all shards."""
+    from pipelines.datasets import merge_stats
+
+    parts = [p for p in parts if p]
+    return merge_stats(parts) if parts else None
+
+
+def _features(cfg: Config) -> dict:
+    """Feature names, dtypes, per-sample shapes and units."""
+    k = replan_steps(cfg.generate.replan_s)
+    h, w = cfg.camera.height, cfg.camera.width
+    return {
+        "image": {"dtype": "uint8", "shape": [h, w, 3], "units": "RGB"},
+        "speed": {"dtype": "float32", "shape": [2], "units": "v m/s, w rad/s"},
+        "goal": {"dtype": "float32", "shape": [2], "units": "m, robot frame"},
+        "waypoint": {"dtype": "float32", "shape": [3], "units": "m, m, rad, robot frame"},
+        "controls": {"dtype": "float32", "shape": [k, 2], "units": "v m/s, w rad/s per 0.05 s"},
+        "state": {"dtype": "float32", "shape": [4], "units": "x m, y m, v m/s, phi rad"},
+        "episode": {"dtype": "int64", "shape": [], "units": "index"},
+        "step": {"dtype": "int32", "shape": [], "units": "simulation step"},
+    }
+
+
+def _write_episodes(path: Path, episodes: list[dict]) -> None:
+    """episodes.jsonl: one line per episode, in episode order."""
+    tmp = path.with_name(path.name + ".partial")
+    fields = ("task_id", "building", "start", "goal", "outcome", "time_s",
+              "min_obstacle_distance_m", "samples", "episode", "seed")
+    with open(tmp, "w") as fh:
+        for e in sorted(episodes, key=lambda e: e["episode"]):
+            fh.write(json.dumps({k: e[k] for k in fields}) + "\n")
+    tmp.replace(path)
+
+
+def load_trajectories(art: Artifact, unit: str) -> dict:
+    """States and controls of a shard's episodes, keyed by episode id."""
+    data = np.load(art.unit_path(unit) / TRAJECTORIES)
+    ids = sorted({int(k.split("_")[0]) for k in data.files})
+    return {i: (data[f"{i}_states"], data[f"{i}_controls"]) for i in ids}
+
+
+def _pictures(art: Artifact, cfg: Config, units: list[Unit], episodes: list[dict]) -> list[str]:
+    """Top-down plots of the first expert episodes of the first building over its map."""
+    from pipelines.evaluation.metrics import metrics_document
+    from pipelines.evaluation.plots import plot_trajectories
+    from pipelines.world.pictures import occupancy_picture
+
+    if not episodes:
+        return []
+    trajs = {}
+    for u in units:
+        trajs.update(load_trajectories(art, u.name))
+    building = episodes[0]["building"]
+    chosen = [e for e in sorted(episodes, key=lambda e: e["episode"]) if e["building"] == building][:6]
+    records = [{"task": {k: e[k] for k in ("task_id", "building", "start", "goal")},
+                "outcome": e["outcome"], "time_s": e["time_s"], "replans": [],
+                "states": trajs[e["episode"]][0].tolist(),
+                "min_obstacle_distance_m": e["min_obstacle_distance_m"]} for e in chosen]
+    name = f"expert-{art.key}"
+    doc = metrics_document({name: records})
+    occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
+    out = art.path / "pictures"
+    out.mkdir(exist_ok=True)
+    png = plot_trajectories(doc, [e["task_id"] for e in chosen], occupancy_picture(occ), occ.extent,
+                            out / "episodes.png")
+    return [str(Path(png).relative_to(art.path))]

@@ -1,0 +1,280 @@
+"""Seeded procedural floor plans: BSP rooms off a corridor, joined by doors, with furniture clutter."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from pipelines.dynamics import ROBOT_RADIUS
+from pipelines.world.occupancy import MapError, OccupancyMap
+
+CORNER_MARGIN_M = 0.3  # doors and new walls keep this far from wall junctions
+DOOR_KEEPOUT_M = 0.5  # furniture keeps this far from any door opening
+CLUTTER_TRIES = 4  # placement attempts per furniture block
+
+
+@dataclass(frozen=True)
+class ProceduralSpec:
+    """Parameters of a generated floor plan (metres); the same spec always gives the same plan."""
+
+    seed: int = 0
+    width_m: float = 12.0
+    height_m: float = 10.0
+    resolution: float = 0.05
+    wall_thickness_m: float = 0.15
+    min_room_m: float = 2.5
+    max_room_m: float = 5.0
+    door_width_m: tuple[float, float] = (0.6, 1.2)
+    corridor: bool = True
+    corridor_width_m: float = 1.5
+    clutter_density: float = 0.08  # fraction of each room's floor covered by furniture
+    furniture_m: tuple[float, float] = (0.4, 1.2)  # side lengths of furniture blocks
+    robot_radius: float = ROBOT_RADIUS
+
+    def __post_init__(self):
+        object.__setattr__(self, "door_width_m", tuple(float(v) for v in self.door_width_m))
+        object.__setattr__(self, "furniture_m", tuple(float(v) for v in self.furniture_m))
+        for problem in self._problems():
+            raise MapError(f"procedural spec (seed {self.seed}): {problem}")
+
+    def _problems(self):
+        lo, hi = self.door_width_m
+        if self.resolution <= 0 or self.wall_thickness_m < self.resolution:
+            yield "need resolution > 0 and wall_thickness_m >= resolution"
+        if not 2 * self.robot_radius + 2 * self.resolution <= lo <= hi:
+            yield f"door_width_m {self.door_width_m} must be ordered and above the robot's width"
+        if self.min_room_m < hi + 2 * CORNER_MARGIN_M or self.max_room_m < self.min_room_m:
+            yield f"need max_room_m >= min_room_m >= widest door + {2 * CORNER_MARGIN_M} m"
+        if min(self.width_m, self.height_m) < self.min_room_m + 2 * self.wall_thickness_m:
+            yield f"a {self.width_m} x {self.height_m} m building cannot hold one {self.min_room_m} m room"
+        if not 0.0 <= self.clutter_density < 1.0 or not 0 < self.furniture_m[0] <= self.furniture_m[1]:
+            yield "need 0 <= clutter_density < 1 and 0 < furniture_m[0] <= furniture_m[1]"
+        if self.corridor and self.corridor_width_m < lo:
+            yield "corridor_width_m must be at least the narrowest door"
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """The spec in grid cells."""
+
+    t: int  # wall thickness
+    room: int  # minimum room side
+    max_room: int
+    door: tuple[int, int]
+    corner: int
+    corridor: int
+    furniture: tuple[int, int]
+
+
+def generate_floor_plan(spec: ProceduralSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy bool[iy, ix] and room labels int[iy, ix] (-1 in walls) of the plan for `spec`.
+
+    Labels cover room floors including furniture and doorways, so furniture is occupied with a
+    label >= 0 and structural walls are exactly the cells labelled -1. The corridor is a room.
+    """
+    rng = np.random.default_rng(spec.seed)
+    transpose = spec.height_m > spec.width_m  # generate with x as the long axis
+    nx, ny = (round(spec.height_m / spec.resolution), round(spec.width_m / spec.resolution))
+    if not transpose:
+        nx, ny = ny, nx
+    cells = _to_cells(spec)
+    rooms, doors, furnished = _layout(rng, nx, ny, cells, spec.corridor)
+    labels = _label_rooms((ny, nx), rooms, doors)
+    walls = labels == -1
+    labels = _label_doorways(labels)
+    occupied = _add_clutter(rng, walls, labels, furnished, doors, cells, spec)
+    if transpose:
+        occupied, labels = occupied.T.copy(), labels.T.copy()
+    _check_connected(occupied, labels, spec)
+    return occupied, labels
+
+
+def procedural_map(spec: ProceduralSpec, name: str | None = None) -> tuple[OccupancyMap, np.ndarray]:
+    """The plan for `spec` as an OccupancyMap with origin (0, 0), and its room labels."""
+    occupied, labels = generate_floor_plan(spec)
+    omap = OccupancyMap(occupied, spec.resolution, (0.0, 0.0), spec.robot_radius,
+                        name=name or f"procedural-{spec.seed}")
+    return omap, labels
+
+
+def _to_cells(spec: ProceduralSpec) -> _Cells:
+    r = spec.resolution
+    n = lambda m: max(1, int(round(m / r)))  # noqa: E731
+    return _Cells(n(spec.wall_thickness_m), n(spec.min_room_m), n(spec.max_room_m),
+                  (n(spec.door_width_m[0]), n(spec.door_width_m[1])), n(CORNER_MARGIN_M),
+                  n(spec.corridor_width_m), (n(spec.furniture_m[0]), n(spec.furniture_m[1])))
+
+
+# Rectangles are (x0, y0, x1, y1) half-open cell ranges; rooms and doors are the free rectangles.
+
+def _layout(rng, nx: int, ny: int, c: _Cells, corridor: bool) -> tuple[list, list, list]:
+    """Room rectangles (corridor first when there is one), door rectangles, rooms to furnish."""
+    interior = (c.t, c.t, nx - c.t, ny - c.t)
+    doors: list = []
+    band = _corridor_rows(rng, interior, c) if corridor else None
+    if band is None:
+        rooms = _split(rng, interior, c, doors)
+        return rooms, doors, rooms
+    r0, r1 = band
+    x0, y0, x1, y1 = interior
+    sides = [(x0, y0, x1, r0 - c.t), (x0, r1 + c.t, x1, y1)]
+    leaves = []
+    for side in sides:
+        if side[3] - side[1] >= c.room:
+            leaves += _split(rng, side, c, doors)
+    hall = (x0, r0, x1, r1)
+    for room in leaves:
+        doors.append(_corridor_door(rng, room, hall, c))
+    return [hall] + leaves, doors, leaves
+
+
+def _corridor_rows(rng, interior, c: _Cells):
+    """Rows [r0, r1) of a corridor along x leaving rooms on both sides (or one), None if no space."""
+    _, y0, _, y1 = interior
+    lo, hi = y0 + c.room + c.t, y1 - c.room - c.t - c.corridor
+    if lo <= hi:
+        r0 = int(rng.integers(lo, hi + 1))
+    elif y1 - y0 >= c.corridor + c.t + c.room:
+        r0 = y0  # against the outer wall, rooms on one side
+    else:
+        return None
+    return r0, r0 + c.corridor
+
+
+def _split(rng, rect, c: _Cells, doors: list) -> list:
+    """Recursive BSP of `rect` into rooms; appends a door in every partition wall."""
+    x0, y0, x1, y1 = rect
+    w, h = x1 - x0, y1 - y0
+    if max(w, h) <= c.max_room and rng.random() < 0.5:
+        return [rect]
+    for axis in ((0, 1) if w >= h else (1, 0)):
+        cut = _cut_position(rng, rect, axis, c, doors)
+        if cut is None:
+            continue
+        if axis == 0:
+            a, b = (x0, y0, cut, y1), (cut + c.t, y0, x1, y1)
+            doors.append(_door_in_wall(rng, (cut, y0, cut + c.t, y1), 1, c))
+        else:
+            a, b = (x0, y0, x1, cut), (x0, cut + c.t, x1, y1)
+            doors.append(_door_in_wall(rng, (x0, cut, x1, cut + c.t), 0, c))
+        return _split(rng, a, c, doors) + _split(rng, b, c, doors)
+    return [rect]
+
+
+def _cut_position(rng, rect, axis: int, c: _Cells, doors: list):
+    """A random wall start along `axis` leaving two rooms and touching no door; None if none fits."""
+    lo_a, hi_a = rect[axis], rect[axis + 2]
+    lo_b, hi_b = rect[1 - axis], rect[3 - axis]
+    cand = np.arange(lo_a + c.room, hi_a - c.room - c.t + 1)
+    ok = np.ones(cand.shape, bool)
+    for d in doors:
+        # The new wall, extended into the walls it meets, must stay clear of their doors.
+        if d[3 - axis] > lo_b - c.t and d[1 - axis] < hi_b + c.t:
+            ok &= (cand + c.t + c.corner <= d[axis]) | (cand - c.corner >= d[axis + 2])
+    if not ok.any():
+        return None
+    return int(rng.choice(cand[ok]))
+
+
+def _door_in_wall(rng, wall, along: int, c: _Cells) -> tuple:
+    """A door rectangle through `wall` (a rectangle), placed along axis `along` away from corners."""
+    width = int(rng.integers(c.door[0], c.door[1] + 1))
+    lo, hi = wall[along] + c.corner, wall[along + 2] - c.corner - width
+    start = int(rng.integers(lo, max(lo, hi) + 1))
+    door = list(wall)
+    door[along], door[along + 2] = start, start + width
+    return tuple(door)
+
+
+def _corridor_door(rng, room, hall, c: _Cells) -> tuple:
+    """A door from `room` through the wall it shares with the corridor."""
+    x0, y0, x1, y1 = room
+    wall = (x0, y1, x1, hall[1]) if y1 < hall[1] else (x0, hall[3], x1, y0)
+    return _door_in_wall(rng, wall, 0, c)
+
+
+def _label_rooms(shape, rooms: list, doors: list) -> np.ndarray:
+    """Labels: room index inside rooms, -2 in doorways, -1 elsewhere (walls)."""
+    labels = np.full(shape, -1, np.int32)
+    for i, (x0, y0, x1, y1) in enumerate(rooms):
+        labels[y0:y1, x0:x1] = i
+    for x0, y0, x1, y1 in doors:
+        labels[y0:y1, x0:x1] = -2
+    return labels
+
+
+def _label_doorways(labels: np.ndarray) -> np.ndarray:
+    """Give doorway cells the label of the nearest room cell; walls stay -1."""
+    doorway = labels == -2
+    _, (iy, ix) = ndimage.distance_transform_edt(labels < 0, return_indices=True)
+    out = labels.copy()
+    out[doorway] = labels[iy[doorway], ix[doorway]]
+    return out
+
+
+def _add_clutter(rng, walls, labels, rooms, doors, c: _Cells, spec: ProceduralSpec):
+    """Walls plus furniture blocks added one by one, each kept only if all rooms stay joined."""
+    keepout = np.zeros(walls.shape, bool)
+    k = int(round(DOOR_KEEPOUT_M / spec.resolution))
+    for x0, y0, x1, y1 in doors:
+        keepout[max(0, y0 - k):y1 + k, max(0, x0 - k):x1 + k] = True
+    mean_area = np.mean(c.furniture) ** 2
+    occ = walls.copy()
+    for room in rooms:
+        area = (room[2] - room[0]) * (room[3] - room[1])
+        for _ in range(rng.poisson(spec.clutter_density * area / mean_area)):
+            for _ in range(CLUTTER_TRIES):
+                block = _furniture_block(rng, room, c)
+                if block is not None and _try_block(occ, block, keepout, labels, spec):
+                    break
+    return occ
+
+
+def _furniture_block(rng, room, c: _Cells):
+    """A random block inside `room`: flush against one of its walls or free-standing."""
+    x0, y0, x1, y1 = room
+    sx, sy = rng.integers(c.furniture[0], c.furniture[1] + 1, size=2)
+    if sx >= x1 - x0 or sy >= y1 - y0:
+        return None
+    bx, by = int(rng.integers(x0, x1 - sx + 1)), int(rng.integers(y0, y1 - sy + 1))
+    side = int(rng.integers(0, 6))  # 0-3: against a wall, 4-5: free-standing
+    bx = (x0, x1 - sx, bx, bx, bx, bx)[side]
+    by = (by, by, y0, y1 - sy, by, by)[side]
+    return bx, by, bx + int(sx), by + int(sy)
+
+
+def _try_block(occ, block, keepout, labels, spec: ProceduralSpec) -> bool:
+    """Add `block` to `occ` in place if it avoids door keep-outs and keeps the free space joined."""
+    x0, y0, x1, y1 = block
+    if keepout[y0:y1, x0:x1].any():
+        return False
+    trial = occ.copy()
+    trial[y0:y1, x0:x1] = True
+    if not _joined(trial, labels, spec):
+        return False
+    occ[y0:y1, x0:x1] = True
+    return True
+
+
+def _free(occupied: np.ndarray, spec: ProceduralSpec) -> np.ndarray:
+    """Free cells as OccupancyMap.free defines them (clearance above the robot radius)."""
+    return ndimage.distance_transform_edt(~occupied) * spec.resolution > spec.robot_radius
+
+
+def _joined(occupied: np.ndarray, labels: np.ndarray, spec: ProceduralSpec) -> bool:
+    """True when the free space is one component that reaches every room."""
+    free = _free(occupied, spec)
+    _, count = ndimage.label(free)
+    return count == 1 and np.unique(labels[free]).size == labels.max() + 1
+
+
+def _check_connected(occupied: np.ndarray, labels: np.ndarray, spec: ProceduralSpec) -> None:
+    """Raise if the final map's free space is split or misses a room (a generator bug)."""
+    omap = OccupancyMap(occupied, spec.resolution, robot_radius=spec.robot_radius)
+    _, count = ndimage.label(omap.free)
+    missing = set(range(labels.max() + 1)) - set(np.unique(labels[omap.free]).tolist())
+    if count != 1 or missing:
+        raise MapError(f"procedural seed {spec.seed}: free space has {count} components, "
+                       f"rooms without free space {sorted(missing)}")
