@@ -117,12 +117,12 @@ class Artifact:
         """Yield a `.partial` path to write a unit into; rename it into place only on success."""
         final = self.unit_path(name)
         tmp = final.with_name(final.name + PARTIAL)
-        _remove(tmp)
+        remove_path(tmp)
         tmp.parent.mkdir(parents=True, exist_ok=True)
         try:
             yield tmp
         except BaseException:
-            _remove(tmp)
+            remove_path(tmp)
             raise
         if not tmp.exists():
             raise StoreError(f"unit {name}: nothing was written to {tmp}")
@@ -133,13 +133,13 @@ class Artifact:
         count = 0
         if self.path.exists():
             for leftover in self.path.rglob(f"*{PARTIAL}"):
-                _remove(leftover)
+                remove_path(leftover)
                 count += 1
         return count
 
     def reset(self) -> None:
         """Forget everything (for --force)."""
-        _remove(self.path)
+        remove_path(self.path)
 
     @contextlib.contextmanager
     def lock(self, wait_s: float = 0.0) -> Iterator[None]:
@@ -192,7 +192,7 @@ class Store:
         return "stale" if self.existing(art.stage) else "missing"
 
 
-def _remove(path: Path) -> None:
+def remove_path(path: Path) -> None:
     """Remove a file or folder if it exists."""
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)

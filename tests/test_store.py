@@ -93,7 +93,7 @@ def _hold_lock(root, ready, release):
 
 
 def test_a_second_process_fails_clearly_on_a_locked_artifact(tmp_path):
-    ctx = multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("fork")  # the holder needs no fresh interpreter
     ready, release = ctx.Event(), ctx.Event()
     proc = ctx.Process(target=_hold_lock, args=(tmp_path, ready, release))
     proc.start()

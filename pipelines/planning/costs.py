@@ -26,21 +26,66 @@ def _to_world(pose, xr, yr, phr):
     return pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, wrap_angle(pose[2] + phr)
 
 
+@numba.njit(cache=True, inline="always")
+def _inside(lo, step, shape, x, y):
+    """True when (x, y) lies within the x and y node ranges of a value grid."""
+    fx = (x - lo[0]) / step[0]
+    fy = (y - lo[1]) / step[1]
+    return -1e-9 <= fx <= shape[0] - 1 + 1e-9 and -1e-9 <= fy <= shape[1] - 1 + 1e-9
+
+
 @numba.njit(cache=True, parallel=True)
 def reachability_costs(states, pose, ttr, ttr_lo, ttr_step, ttr_cap, ttc, ttc_lo, ttc_step,
-                       ttc_cap, alpha, ttc_max):
-    """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups."""
+                       ttc_cap, alpha, ttc_max, combined):
+    """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups.
+
+    `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the TTR grid, valid when the
+    TTC grid is node-aligned with it: by linearity one lookup in it equals the two lookups at
+    points inside both grids; elsewhere the two lookups are made.
+    """
     m, n = states.shape[0], states.shape[1]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    use_combined = combined.size > 0
+    rshape, cshape = ttr.shape, ttc.shape
     out = np.empty(m)
     for i in numba.prange(m):
         acc = 0.0
         for k in range(n):
-            x, y, phi = _to_world(pose, states[i, k, 0], states[i, k, 1], states[i, k, 3])
+            xr, yr = states[i, k, 0], states[i, k, 1]
+            x = pose[0] + c * xr - s * yr
+            y = pose[1] + s * xr + c * yr
+            phi = pose[2] + states[i, k, 3]  # quadrilinear wraps phi itself
             v = states[i, k, 2]
-            acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
-            acc += alpha * (ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap))
+            if use_combined and _inside(ttr_lo, ttr_step, rshape, x, y) and _inside(
+                    ttc_lo, ttc_step, cshape, x, y):
+                acc += quadrilinear(combined, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
+            else:
+                acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
+                acc += alpha * (ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap))
         out[i] = acc / n
     return out
+
+
+def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
+    """TTR + alpha (ttc_max - TTC) on the TTR grid (float32) when the grids are node-aligned.
+
+    Aligned means equal spacing, equal speed and heading axes, and x, y origins a whole number
+    of cells apart; otherwise (or with no overlap) an empty array: the kernel then looks both up.
+    """
+    (r, rlo, rst), (t, tlo, tst) = ttr, ttc
+    off = (rlo[:2] - tlo[:2]) / rst[:2]
+    aligned = (np.allclose(rst, tst, rtol=0, atol=1e-9) and np.allclose(rlo[2:], tlo[2:], atol=1e-9)
+               and r.shape[2:] == t.shape[2:] and np.allclose(off, np.round(off), atol=1e-6))
+    if not aligned:
+        return np.empty((0, 0, 0, 0), np.float32)
+    ox, oy = (int(o) for o in np.round(off))
+    sub = np.full(r.shape, np.nan, np.float64)  # nodes outside the TTC grid are never used
+    xs = slice(max(0, -ox), min(r.shape[0], t.shape[0] - ox))
+    ys = slice(max(0, -oy), min(r.shape[1], t.shape[1] - oy))
+    if xs.start >= xs.stop or ys.start >= ys.stop:
+        return np.empty((0, 0, 0, 0), np.float32)
+    sub[xs, ys] = t[xs.start + ox:xs.stop + ox, ys.start + oy:ys.stop + oy]
+    return (r + alpha * (ttc_max - sub)).astype(np.float32)
 
 
 @numba.njit(cache=True, parallel=True)
@@ -96,10 +141,13 @@ class ReachabilityCost:
     goal_xy: tuple[float, float] | None = None
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
+    _combined: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         object.__setattr__(self, "_ttr", value_arrays(self.ttr, "ReachabilityCost.ttr"))
         object.__setattr__(self, "_ttc", value_arrays(self.ttc, "ReachabilityCost.ttc"))
+        object.__setattr__(self, "_combined", combined_values(self._ttr, self._ttc, self.alpha,
+                                                              self.ttc_max))
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
         """The same cost with the TTR solved for another goal."""
@@ -118,7 +166,7 @@ class ReachabilityCost:
         (r, rlo, rst), (c, clo, cst) = self._ttr, self._ttc
         return reachability_costs(states, np.asarray(pose, np.float64), r, rlo, rst, float(self.ttr_cap),
                                   c, clo, cst, float(self.ttc_cap), float(self.alpha),
-                                  float(self.ttc_max))
+                                  float(self.ttc_max), self._combined)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,7 +1,17 @@
-"""Navigation tasks and the closed-loop episode runner shared by the expert and the learned planners."""
+"""Navigation tasks and the closed-loop episode runner shared by the expert and learned planners."""
 
 from pipelines.simulation.episode import EpisodeResult, Plan, Planner, goal_distance, run_episode
 from pipelines.simulation.tasks import Task, TaskError, TaskRules, sample_tasks, validate_task
 
-__all__ = ["EpisodeResult", "Plan", "Planner", "Task", "TaskError", "TaskRules", "goal_distance",
-           "run_episode", "sample_tasks", "validate_task"]
+__all__ = [
+    "EpisodeResult",
+    "Plan",
+    "Planner",
+    "Task",
+    "TaskError",
+    "TaskRules",
+    "goal_distance",
+    "run_episode",
+    "sample_tasks",
+    "validate_task",
+]

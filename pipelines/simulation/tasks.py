@@ -1,4 +1,4 @@
-"""Navigation tasks: a start pose and a goal position in a building, sampled by the paper's rules."""
+"""Navigation tasks: a start pose and a goal in a building, sampled by the paper's rules."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ class TaskError(ValueError):
 
 @dataclass(frozen=True)
 class Task:
-    """Start pose (x, y, phi) and goal (x, y) in the world frame of one building; the robot starts still."""
+    """Start pose (x, y, phi) and goal (x, y) in a building's world frame; starts at rest."""
 
     task_id: str
     building: str
@@ -29,8 +29,12 @@ class Task:
 
     def to_dict(self) -> dict:
         """JSON form: {task_id, building, start: [x, y, phi], goal: [x, y]}."""
-        return {"task_id": self.task_id, "building": self.building,
-                "start": [float(v) for v in self.start], "goal": [float(v) for v in self.goal]}
+        return {
+            "task_id": self.task_id,
+            "building": self.building,
+            "start": [float(v) for v in self.start],
+            "goal": [float(v) for v in self.goal],
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> Task:
@@ -40,10 +44,16 @@ class Task:
                 raise TaskError(f"task {d.get('task_id', '?')}: missing field '{key}'")
         start, goal = list(d["start"]), list(d["goal"])
         if len(start) != 3 or len(goal) != 2:
-            raise TaskError(f"task {d['task_id']}: expected start [x, y, phi] and goal [x, y], "
-                            f"got start {start} and goal {goal}")
-        return cls(str(d["task_id"]), str(d["building"]),
-                   tuple(float(v) for v in start), tuple(float(v) for v in goal))
+            raise TaskError(
+                f"task {d['task_id']}: expected start [x, y, phi] and goal [x, y], "
+                f"got start {start} and goal {goal}"
+            )
+        return cls(
+            str(d["task_id"]),
+            str(d["building"]),
+            tuple(float(v) for v in start),
+            tuple(float(v) for v in goal),
+        )
 
 
 @dataclass(frozen=True)
@@ -65,38 +75,51 @@ class TaskRules:
 
     def __post_init__(self):
         if not 0.0 <= self.min_geodesic < self.max_geodesic:
-            raise TaskError(f"task rules: need 0 <= min_geodesic < max_geodesic, got "
-                            f"{self.min_geodesic} and {self.max_geodesic}")
+            raise TaskError(
+                f"task rules: need 0 <= min_geodesic < max_geodesic, got "
+                f"{self.min_geodesic} and {self.max_geodesic}"
+            )
         if self.min_geodesic <= self.goal_radius:
-            raise TaskError(f"task rules: min_geodesic {self.min_geodesic} must exceed goal_radius "
-                            f"{self.goal_radius}, else a task may start solved")
+            raise TaskError(
+                f"task rules: min_geodesic {self.min_geodesic} must exceed goal_radius "
+                f"{self.goal_radius}, else a task may start solved"
+            )
         if self.detour_max < 0 or self.attempts_per_task < 1:
-            raise TaskError(f"task rules: need detour_max >= 0 and attempts_per_task >= 1, got "
-                            f"{self.detour_max} and {self.attempts_per_task}")
+            raise TaskError(
+                f"task rules: need detour_max >= 0 and attempts_per_task >= 1, got "
+                f"{self.detour_max} and {self.attempts_per_task}"
+            )
 
 
-def sample_tasks(map: OccupancyMap, n: int, seed: int, rules: TaskRules = TaskRules(),
-                 building_name: str | None = None) -> list[Task]:
+def sample_tasks(
+    map: OccupancyMap,
+    n: int,
+    seed: int,
+    rules: TaskRules = TaskRules(),
+    building_name: str | None = None,
+) -> list[Task]:
     """n tasks on the map, deterministic for the seed; starts and goals are cell centres.
 
     Each attempt draws a start cell with clearance and a uniform heading in [-pi, pi) (as the
-    paper), fast-marches once from the start and draws the goal uniformly among the cells that
-    satisfy the rules; a start with no such cell is dropped. Raises TaskError after
-    n * rules.attempts_per_task attempts.
+    paper), fast-marches once from the start (over the window that max_geodesic can reach) and
+    draws the goal uniformly among the cells that satisfy the rules; a start with none is dropped.
+    Raises TaskError after n * rules.attempts_per_task attempts.
     """
     name = building_name or map.name
     rng = np.random.default_rng(seed)
     starts = np.flatnonzero(map.signed_distance.ravel() > rules.start_clearance)
     if starts.size == 0:
-        raise TaskError(f"{name}: no cell is more than {rules.start_clearance} m from the dilated "
-                        f"obstacles, so no task can start there")
+        raise TaskError(
+            f"{name}: no cell is more than {rules.start_clearance} m from the dilated "
+            f"obstacles, so no task can start there"
+        )
     attempts = n * rules.attempts_per_task
     cells = rng.choice(starts, size=attempts)
     headings = rng.uniform(-np.pi, np.pi, size=attempts)
     detours = rng.uniform(0.0, rules.detour_max, size=attempts)
     xs, ys = map.cell_centers()
     tasks: list[Task] = []
-    for cell, phi, u in zip(cells, headings, detours):
+    for cell, phi, u in zip(cells, headings, detours, strict=True):
         if len(tasks) == n:
             break
         iy, ix = np.unravel_index(cell, map.shape)
@@ -105,26 +128,50 @@ def sample_tasks(map: OccupancyMap, n: int, seed: int, rules: TaskRules = TaskRu
         if goal is not None:
             tasks.append(Task(f"{name}-{len(tasks):04d}", name, (*start, float(phi)), goal))
     if len(tasks) < n:
-        raise TaskError(f"{name}: found only {len(tasks)} of {n} tasks after {attempts} start "
-                        f"attempts; the map has too little room for the rules {rules}")
+        raise TaskError(
+            f"{name}: found only {len(tasks)} of {n} tasks after {attempts} start "
+            f"attempts; the map has too little room for the rules {rules}"
+        )
     return tasks
 
 
-def _draw_goal(map: OccupancyMap, start, u: float, rules: TaskRules, rng) -> tuple[float, float] | None:
+def _draw_goal(
+    map: OccupancyMap, start, u: float, rules: TaskRules, rng
+) -> tuple[float, float] | None:
     """A goal cell centre satisfying the rules from this start, or None when there is none."""
-    geodesic = map.geodesic_distance(start)
     rows, cols = _window(map, start, rules.max_geodesic)
-    geo = geodesic[rows, cols]
+    geo = _local_geodesic(map, start, rows, cols)
     xs, ys = map.cell_centers()
     gx, gy = np.meshgrid(xs[cols], ys[rows])
     straight = np.hypot(gx - start[0], gy - start[1])
-    ok = ((map.signed_distance[rows, cols] > rules.goal_clearance)
-          & (geo >= rules.min_geodesic) & (geo <= rules.max_geodesic) & (geo - straight > u))
+    ok = (
+        (map.signed_distance[rows, cols] > rules.goal_clearance)
+        & (geo >= rules.min_geodesic)
+        & (geo <= rules.max_geodesic)
+        & (geo - straight > u)
+    )
     candidates = np.flatnonzero(ok)
     if candidates.size == 0:
         return None
     pick = candidates[rng.integers(candidates.size)]
     return float(gx.flat[pick]), float(gy.flat[pick])
+
+
+def _local_geodesic(map: OccupancyMap, start, rows: slice, cols: slice) -> np.ndarray:
+    """Geodesic distance from the start over a window of the map, exact up to its half-width.
+
+    Paths that short never leave the window, so fast marching on it alone gives the same values,
+    without solving (and caching in the map) one full-map field per sampled start.
+    """
+    x0, y0 = map.origin
+    local = OccupancyMap(
+        ~map.free[rows, cols],
+        map.resolution,
+        robot_radius=0.0,
+        name=map.name,
+        origin=(x0 + cols.start * map.resolution, y0 + rows.start * map.resolution),
+    )
+    return local.geodesic_distance(start)
 
 
 def _window(map: OccupancyMap, xy, radius: float) -> tuple[slice, slice]:
@@ -136,16 +183,22 @@ def _window(map: OccupancyMap, xy, radius: float) -> tuple[slice, slice]:
 
 
 def validate_task(map: OccupancyMap, task: Task) -> None:
-    """Raise TaskError (a ValueError) naming the task if its start or goal is unusable on the map."""
+    """Raise TaskError (a ValueError) naming the task if its start or goal is unusable."""
     start, goal = np.asarray(task.start[:2], float), np.asarray(task.goal, float)
     for what, xy in (("start", start), ("goal", goal)):
         if not map.inside(xy):
             x0, x1, y0, y1 = map.extent
-            raise TaskError(f"task {task.task_id}: {what} ({xy[0]:.3f}, {xy[1]:.3f}) is outside the "
-                            f"map {map.name} (x in [{x0:.2f}, {x1:.2f}], y in [{y0:.2f}, {y1:.2f}])")
+            raise TaskError(
+                f"task {task.task_id}: {what} ({xy[0]:.3f}, {xy[1]:.3f}) is outside the "
+                f"map {map.name} (x in [{x0:.2f}, {x1:.2f}], y in [{y0:.2f}, {y1:.2f}])"
+            )
         if not map.is_free(xy):
-            raise TaskError(f"task {task.task_id}: {what} ({xy[0]:.3f}, {xy[1]:.3f}) is inside the "
-                            f"obstacles of {map.name} dilated by {map.robot_radius} m")
+            raise TaskError(
+                f"task {task.task_id}: {what} ({xy[0]:.3f}, {xy[1]:.3f}) is inside the "
+                f"obstacles of {map.name} dilated by {map.robot_radius} m"
+            )
     if not np.isfinite(map.geodesic_at(goal, start)):
-        raise TaskError(f"task {task.task_id}: no collision-free path in {map.name} from the start "
-                        f"({start[0]:.3f}, {start[1]:.3f}) to the goal ({goal[0]:.3f}, {goal[1]:.3f})")
+        raise TaskError(
+            f"task {task.task_id}: no collision-free path in {map.name} from the start "
+            f"({start[0]:.3f}, {start[1]:.3f}) to the goal ({goal[0]:.3f}, {goal[1]:.3f})"
+        )

@@ -83,6 +83,19 @@ def require(art: Artifact, what: str, how: str) -> dict:
     return art.manifest()
 
 
-def skip_line(stage: str, art: Artifact) -> str:
-    """The closing line of a stage that had nothing to do."""
+def finished(stage: str, art: Artifact, force: bool) -> str | None:
+    """The closing line when an artifact is done and intact; None when there is work to do.
+
+    `--force` forgets the artifact; damaged units of a finished one are dropped so they are redone.
+    """
+    from pipelines.stages.units import repair
+
+    if force:
+        art.reset()
+    if not art.done:
+        return None
+    bad = repair(art)
+    if bad:
+        print(f"{stage} {art.key}: {len(bad)} damaged units ({', '.join(bad[:3])}...), redoing them")
+        return None
     return f"{stage} {art.key}: done already (use --force to recompute): {art.path}"

@@ -29,10 +29,9 @@ def run(session, force: bool = False, tasks_file: str | None = None):
 
 def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bool) -> str:
     """One artifact: tasks, then units (TTC per building, TTR per task), then the manifest."""
-    if force:
-        art.reset()
-    if art.done:
-        return common.skip_line("compute-values", art)
+    skip = common.finished("compute-values", art, force)
+    if skip:
+        return skip
     start = time.perf_counter()
     with art.lock():
         buildings = common.buildings_of(cfg)

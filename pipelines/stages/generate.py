@@ -36,10 +36,9 @@ def generate_dataset(session, expert: str, art: Artifact, values: Artifact, task
     how = "reachnav compute-values"
     common.require(values, f"the value maps for the {expert} expert", how)
     tasks = [t for t in common.require(tasks_art, "the tasks", how)["tasks"] if t["split"] == "train"]
-    if force:
-        art.reset()
-    if art.done:
-        return common.skip_line(f"generate [{expert}]", art)
+    skip = common.finished(f"generate [{expert}]", art, force)
+    if skip:
+        return skip
     start = time.perf_counter()
     with art.lock():
         units = shard_units(cfg, expert, tasks, values)
@@ -53,6 +52,7 @@ def generate_dataset(session, expert: str, art: Artifact, values: Artifact, task
         summary = outcome_summary(episodes)
         art.write_manifest({
             "expert": expert, "features": _features(cfg), "shards": shards,
+            "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
             "normalization": _merge([report.results[u.name]["stats"] for u in units]),
             "samples": sum(s["samples"] for s in shards), "episodes": len(episodes),
             "outcomes": summary, "pictures": pictures,

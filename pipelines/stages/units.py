@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import hashlib
 import json
 import multiprocessing
 import time
@@ -12,7 +13,7 @@ from typing import Callable
 
 from tqdm import tqdm
 
-from pipelines.store import Artifact
+from pipelines.store import Artifact, remove_path
 
 UNIT_SUMMARY = "unit.json"
 
@@ -47,9 +48,42 @@ def execute_unit(fn: Callable, artifact: Artifact, unit: Unit) -> dict:
     with artifact.unit(unit.name) as tmp:
         tmp.mkdir(parents=True, exist_ok=True)
         result = fn(tmp, **unit.kwargs) or {}
-        result = {**result, "seconds": time.perf_counter() - start}
+        result = {**result, "seconds": time.perf_counter() - start, "digest": unit_digest(tmp)}
         (tmp / UNIT_SUMMARY).write_text(json.dumps(result, sort_keys=True, default=str))
     return result
+
+
+def unit_digest(folder: Path) -> str:
+    """sha256 over a unit's files (relative names and bytes), its own summary excepted."""
+    h = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file() and p.name != UNIT_SUMMARY):
+        h.update(str(path.relative_to(folder)).encode())
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def damaged_units(artifact: Artifact, recorded: dict) -> list[str]:
+    """Units whose files no longer match the digests recorded in the manifest (or are gone)."""
+    bad = []
+    for name, info in recorded.items():
+        folder = artifact.unit_path(name)
+        if not folder.is_dir() or unit_digest(folder) != info.get("digest"):
+            bad.append(name)
+    return bad
+
+
+def repair(artifact: Artifact) -> list[str]:
+    """Check a finished artifact; drop its damaged units and its manifest so a rerun redoes them."""
+    if not artifact.done:
+        return []
+    bad = damaged_units(artifact, artifact.manifest().get("units", {}))
+    if bad:
+        for name in bad:
+            remove_path(artifact.unit_path(name))
+        artifact.manifest_path.unlink()
+    return bad
 
 
 def read_unit(artifact: Artifact, name: str) -> dict:

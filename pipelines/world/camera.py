@@ -13,7 +13,7 @@ import trimesh  # noqa: E402
 
 from pipelines.world.camera_model import CameraSpec  # noqa: E402
 
-AMBIENT = 0.45
+AMBIENT = 0.35
 HEADLIGHT_INTENSITY = 2.5
 BACKGROUND = (0.2, 0.2, 0.2, 1.0)
 Z_NEAR_M, Z_FAR_M = 0.02, 200.0
@@ -38,8 +38,10 @@ def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
     return pose
 
 
-def pyrender_mesh(geometry: trimesh.Trimesh) -> pyrender.Mesh:
+def pyrender_mesh(geometry: trimesh.Trimesh, lit: bool = True) -> pyrender.Mesh:
     """A flat-shaded pyrender mesh keeping the trimesh colours, opaque and matte."""
+    if lit and geometry.visual.kind in ("face", "vertex"):
+        geometry = linear_colors(geometry)
     mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
     for primitive in mesh.primitives:
         material = primitive.material
@@ -49,14 +51,28 @@ def pyrender_mesh(geometry: trimesh.Trimesh) -> pyrender.Mesh:
     return mesh
 
 
-def pyrender_scene(scene: trimesh.Scene) -> pyrender.Scene:
+def linear_colors(geometry: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A copy with sRGB face/vertex colours made linear.
+
+    pyrender's lit shader treats colour attributes as linear and gamma-encodes its output, which
+    would wash colours out; with linear inputs a surface lit at full strength shows its own colour.
+    """
+    out = geometry.copy()
+    kind = "face_colors" if geometry.visual.kind == "face" else "vertex_colors"
+    rgba = np.array(getattr(geometry.visual, kind), dtype=float) / 255.0
+    rgba[:, :3] = rgba[:, :3] ** 2.2
+    setattr(out.visual, kind, np.round(rgba * 255.0).astype(np.uint8))
+    return out
+
+
+def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
     """The trimesh scene's geometries, at their graph transforms, under an ambient light."""
     out = pyrender.Scene(ambient_light=np.full(3, AMBIENT), bg_color=np.array(BACKGROUND))
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]
         geometry = scene.geometry[geom_name]
         if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
-            out.add(pyrender_mesh(geometry), pose=transform)
+            out.add(pyrender_mesh(geometry, lit), pose=transform)
     return out
 
 
@@ -67,11 +83,13 @@ class Renderer:
     surface colours unshaded (exact scene colours, for checks and segmentation-like images).
     """
 
+    _live = 0  # open renderers in this process: they share one EGL display
+
     def __init__(self, scene: trimesh.Scene, spec: CameraSpec = CameraSpec(), depth: bool = False, lit: bool = True):
         self.spec = spec
         self.depth = depth
         self._flags = pyrender.RenderFlags.NONE if lit else pyrender.RenderFlags.FLAT
-        self._scene = pyrender_scene(scene)
+        self._scene = pyrender_scene(scene, lit)
         camera = pyrender.PerspectiveCamera(
             yfov=np.radians(spec.fov_deg), aspectRatio=spec.width / spec.height, znear=Z_NEAR_M, zfar=Z_FAR_M
         )
@@ -81,6 +99,7 @@ class Renderer:
         self._scene.add_node(light, parent_node=self._camera)
         self._all_meshes = {node: 255 for node in self._scene.mesh_nodes}
         self._gl = pyrender.OffscreenRenderer(spec.width, spec.height)
+        Renderer._live += 1
 
     def _render(self, x: float, y: float, phi: float, flags, seg_node_map=None):
         if self._gl is None:
@@ -103,15 +122,39 @@ class Renderer:
 
     def close(self) -> None:
         """Free the GL context; the renderer cannot be used afterwards."""
-        if self._gl is not None:
+        if self._gl is None:
+            return
+        Renderer._live -= 1
+        if Renderer._live > 0:
+            _delete_keeping_display(self._gl)
+        else:
             self._gl.delete()
-            self._gl = None
+        self._gl = None
 
     def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _delete_keeping_display(gl: pyrender.OffscreenRenderer) -> None:
+    """Free a renderer's GL objects and context but not the EGL display other renderers still use.
+
+    pyrender's own delete() calls eglTerminate on the process-wide display, which breaks every
+    other open renderer.
+    """
+    platform = gl._platform
+    if not hasattr(platform, "_egl_context"):
+        gl.delete()
+        return
+    from OpenGL.EGL import eglDestroyContext
+
+    platform.make_current()
+    gl._renderer.delete()
+    eglDestroyContext(platform._egl_display, platform._egl_context)
+    platform._egl_context = None
+    platform._egl_display = None
 
 
 _RENDERERS: OrderedDict = OrderedDict()

@@ -18,7 +18,7 @@ IMAGE_FORMATS = ("PPM", "PNG")  # Pillow names PGM files PPM
 PAD = 1  # cells of unknown space added around the image: beyond the map nothing was observed
 
 
-def load_rosmap(yaml_path, robot_radius: float = ROBOT_RADIUS) -> OccupancyMap:
+def load_rosmap(yaml_path, robot_radius: float = ROBOT_RADIUS, name: str | None = None) -> OccupancyMap:
     """Load a map_server map: occupied and unknown grids, flipped so that row iy grows with y.
 
     The grid gets a ring of `PAD` unknown cells around the image (origin shifted by -PAD cells),
@@ -35,7 +35,8 @@ def load_rosmap(yaml_path, robot_radius: float = ROBOT_RADIUS) -> OccupancyMap:
     res = meta["resolution"]
     origin = (meta["origin"][0] - PAD * res, meta["origin"][1] - PAD * res)
     try:
-        return OccupancyMap(occupied, res, origin, robot_radius, unknown, name=yaml_path.stem)
+        return OccupancyMap(occupied, res, origin, robot_radius, unknown,
+                            name=str(name or yaml_path.stem))
     except MapError as err:
         raise MapError(f"{yaml_path}: {err}") from None
 

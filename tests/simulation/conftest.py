@@ -23,7 +23,7 @@ def room_map():
 
 @pytest.fixture(scope="session")
 def corridor():
-    """6 m x 2 m room with border walls (wall cell centres at x = 0.025, 5.975 and y = 0.025, 1.975)."""
+    """6 m x 2 m room, border walls (wall cell centres at x = 0.025, 5.975 and y = 0.025, 1.975)."""
     return OccupancyMap(room(120, 40), RES, name="corridor")
 
 
@@ -45,7 +45,7 @@ def sealed_rooms():
 
 @pytest.fixture(scope="session")
 def pillar_room():
-    """5 m square room with a 1 m square pillar in the middle: most start-goal pairs see each other."""
+    """5 m square room, a 1 m square pillar in the middle: most start-goal pairs see each other."""
     occ = room(100, 100)
     occ[40:60, 40:60] = True
     return OccupancyMap(occ, RES, name="pillar")

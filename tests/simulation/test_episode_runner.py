@@ -13,7 +13,7 @@ A_DT = 0.4 * DT  # speed gained per step at a_max
 
 
 def x_after(k: int) -> float:
-    """Distance driven from rest after k steps commanding 0.6 m/s: v_i = min(0.02 i, 0.6), x += v_i dt."""
+    """Distance from rest after k steps commanding 0.6 m/s: v_i = min(0.02 i, 0.6), x += v_i dt."""
     ramp = min(k, 30)
     return DT * (A_DT * ramp * (ramp + 1) / 2 + 0.6 * max(k - 30, 0))
 
@@ -75,8 +75,10 @@ def test_circling_times_out_with_truncated_replans(corridor):
     assert res.states.shape == (201, 4) and res.controls.shape == (200, 2)
     assert [r["step"] for r in res.replans] == [0, 30, 60, 90, 120, 150, 180]
     assert [len(r["controls"]) for r in res.replans] == [30] * 6 + [20]
-    np.testing.assert_array_equal(np.concatenate([r["controls"] for r in res.replans]), res.controls)
-    for r, called in zip(res.replans, planner.calls):
+    np.testing.assert_array_equal(
+        np.concatenate([r["controls"] for r in res.replans]), res.controls
+    )
+    for r, called in zip(res.replans, planner.calls, strict=True):
         np.testing.assert_array_equal(r["state"], res.states[r["step"]])
         np.testing.assert_array_equal(called, r["state"])
         np.testing.assert_array_equal(r["waypoint"], [1.0, 0.0, 0.0])
@@ -86,8 +88,13 @@ def test_circling_times_out_with_truncated_replans(corridor):
 def test_replan_count_is_ceil_of_steps(corridor, replan_steps):
     seen = []
     task = Task("c-3", "corridor", (0.6, 1.025, 0.0), (3.6, 1.025))
-    res = run_episode(Constant(0.6, 0.0, k=3), corridor, task, replan_steps=replan_steps,
-                      on_replan=lambda step, state, plan: seen.append(step))
+    res = run_episode(
+        Constant(0.6, 0.0, k=3),
+        corridor,
+        task,
+        replan_steps=replan_steps,
+        on_replan=lambda step, state, plan: seen.append(step),
+    )
     n = len(res.controls)
     assert res.outcome == "success"
     assert len(res.replans) == math.ceil(n / replan_steps)
@@ -111,7 +118,12 @@ def test_pursuit_through_a_door_and_a_start_at_the_goal(two_rooms):
     assert res.outcome == "success"
     assert np.hypot(*(res.states[-1, :2] - [2.0, 2.5])) <= 0.3 + 0.6 * DT
     done = run_episode(Pursuit(), two_rooms, Task("t-1", "two_rooms", (1.0, 2.5, 0.0), (1.2, 2.5)))
-    assert (done.outcome, done.time_s, done.states.shape, done.replans) == ("success", 0.0, (1, 4), [])
+    assert (done.outcome, done.time_s, done.states.shape, done.replans) == (
+        "success",
+        0.0,
+        (1, 4),
+        [],
+    )
 
 
 def test_feedback_plan_tracks_its_reference(corridor):
@@ -141,12 +153,16 @@ def test_malformed_plan_is_rejected(corridor):
 def test_actuation_noise_stays_within_its_bounds(corridor):
     bounds = Disturbance(0.05, 0.15)
     task = Task("c-7", "corridor", (3.0, 0.9, 0.0), (5.0, 1.025))
-    runs = [run_episode(Constant(0.2, 0.8), corridor, task, max_time_s=20.0, noise=bounds, seed=s)
-            for s in (1, 1, 2)]
+    runs = [
+        run_episode(Constant(0.2, 0.8), corridor, task, max_time_s=20.0, noise=bounds, seed=s)
+        for s in (1, 1, 2)
+    ]
     res = runs[0]
     s, u = res.states, res.controls
     # what the undisturbed step would have done, removed from each step
-    dxy = (s[1:, :2] - s[:-1, :2]) / DT - u[:, :1] * np.column_stack([np.cos(s[:-1, 3]), np.sin(s[:-1, 3])])
+    dxy = (s[1:, :2] - s[:-1, :2]) / DT - u[:, :1] * np.column_stack(
+        [np.cos(s[:-1, 3]), np.sin(s[:-1, 3])]
+    )
     dphi = wrap_angle(s[1:, 3] - s[:-1, 3]) / DT - u[:, 1]
     r = np.hypot(dxy[:, 0], dxy[:, 1])
     assert r.max() <= 0.05 + 1e-9 and np.abs(dphi).max() <= 0.15 + 1e-9
@@ -155,7 +171,9 @@ def test_actuation_noise_stays_within_its_bounds(corridor):
     np.testing.assert_array_equal(runs[1].states, res.states)
     assert not np.array_equal(runs[2].states, res.states)
     clean = run_episode(Constant(0.2, 0.8), corridor, task, max_time_s=20.0)
-    no_dstb = run_episode(Constant(0.2, 0.8), corridor, task, max_time_s=20.0, noise=Disturbance.none())
+    no_dstb = run_episode(
+        Constant(0.2, 0.8), corridor, task, max_time_s=20.0, noise=Disturbance.none()
+    )
     np.testing.assert_array_equal(clean.states, no_dstb.states)
 
 
@@ -167,7 +185,7 @@ def test_result_json_round_trip(corridor):
     assert back.min_obstacle_distance_m == res.min_obstacle_distance_m
     np.testing.assert_array_equal(back.states, res.states)
     np.testing.assert_array_equal(back.controls, res.controls)
-    for a, b in zip(back.replans, res.replans):
+    for a, b in zip(back.replans, res.replans, strict=True):
         assert a["step"] == b["step"]
         np.testing.assert_array_equal(a["controls"], b["controls"])
         np.testing.assert_array_equal(a["waypoint"], b["waypoint"])

@@ -104,10 +104,14 @@ def test_facing_a_wall_shows_wall_above_and_floor_below_the_analytic_row(room, p
     assert 2 < row < SPEC.height - 2
     redder = image[..., 0] > image[..., 2] + 40
     bluer = image[..., 2] > image[..., 0] + 40
-    above = int(np.floor(row - 2.0))  # pixel rows whose centres lie 1.5+ px above the line
-    below = int(np.ceil(row + 1.5))
-    assert redder[: above + 1].all()
-    assert bluer[below:].all()
+    centres = np.arange(SPEC.height) + 0.5
+    assert redder[centres < row - 1.0].all()
+    assert bluer[centres > row + 1.0].all()
+    assert redder[centres < row - 1.0].shape[0] > 10 and bluer[centres > row + 1.0].shape[0] > 10
+    # Lighting scales the surface colour without washing it out: hue and saturation survive.
+    wall = image[: int(row) - 2].reshape(-1, 3).mean(axis=0)
+    np.testing.assert_allclose(wall / wall[0], [1.0, 0.2, 0.2], atol=0.03)
+    assert 0.7 * 200 < wall[0] <= 200
 
 
 def test_render_moves_only_the_camera(room):
@@ -163,3 +167,14 @@ def test_closed_renderer_refuses_to_render(room):
     renderer.close()
     with pytest.raises(RuntimeError, match="closed"):
         renderer.render(0.0, 0.0, 0.0)
+
+
+def test_closing_one_renderer_leaves_the_others_working(room):
+    scene = extrude(room)
+    a, b = Renderer(scene, SPEC), Renderer(scene, SPEC)
+    expected = b.render(2.0, 7.0, 0.0)
+    a.close()
+    np.testing.assert_array_equal(b.render(2.0, 7.0, 0.0), expected)
+    b.close()
+    with Renderer(scene, SPEC) as c:
+        np.testing.assert_array_equal(c.render(2.0, 7.0, 0.0), expected)

@@ -1,0 +1,245 @@
+"""numba kernels: one semi-Lagrangian Gauss-Seidel update per node and the quadrant sweeps.
+
+Each node's value is tau + V(foot of a short characteristic), with the foot interpolated over the
+free corners of its cell only (obstacle nodes never enter a stencil), bang-bang controls, the
+heading disturbance over both signs, and the xy disturbance along the value gradient (the extremum
+over the disc to first order). Obstacles enter through a sub-cell clearance field along the step.
+"""
+
+import numba
+import numpy as np
+
+# par layout (float64 array)
+V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE = range(11)
+N_PAR = 11
+TTR, TTC = 0.0, 1.0
+
+
+@numba.njit(cache=True, inline="always")
+def _cell(q, lo, h, n):
+    """Cell index (clamped to the grid) and fraction of coordinate q on an axis of n nodes."""
+    f = (q - lo) / h
+    j = min(max(int(np.floor(f)), 0), n - 2)
+    return j, min(max(f - j, 0.0), 1.0)
+
+
+@numba.njit(cache=True)
+def clearance_at(clear, lo, step, px, py):
+    """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
+    nx, ny = clear.shape
+    jx, tx = _cell(px, lo[0], step[0], nx)
+    jy, ty = _cell(py, lo[1], step[1], ny)
+    c = ((1.0 - tx) * ((1.0 - ty) * clear[jx, jy] + ty * clear[jx, jy + 1])
+         + tx * ((1.0 - ty) * clear[jx + 1, jy] + ty * clear[jx + 1, jy + 1]))
+    box = min(px - lo[0], lo[0] + (nx - 1) * step[0] - px, py - lo[1], lo[1] + (ny - 1) * step[1] - py)
+    return min(c, box)
+
+
+@numba.njit(cache=True, inline="always")
+def _one_sided(field_c, field_p, field_m, has_p, has_m, h):
+    """Average of the available one-sided differences."""
+    g, n = 0.0, 0
+    if has_p:
+        g += field_p - field_c
+        n += 1
+    if has_m:
+        g += field_c - field_m
+        n += 1
+    return g / (n * h) if n > 0 else 0.0
+
+
+@numba.njit(cache=True)
+def _value_gradient_xy(values, free, ix, iy, iv, ip, step):
+    """xy gradient of V at a node from its free neighbours only."""
+    nx, ny = free.shape
+    c = values[ix, iy, iv, ip]
+    hp, hm = ix + 1 < nx and free[ix + 1, iy], ix > 0 and free[ix - 1, iy]
+    gx = _one_sided(c, values[min(ix + 1, nx - 1), iy, iv, ip], values[max(ix - 1, 0), iy, iv, ip], hp, hm, step[0])
+    hp, hm = iy + 1 < ny and free[ix, iy + 1], iy > 0 and free[ix, iy - 1]
+    gy = _one_sided(c, values[ix, min(iy + 1, ny - 1), iv, ip], values[ix, max(iy - 1, 0), iv, ip], hp, hm, step[1])
+    return gx, gy
+
+
+@numba.njit(cache=True)
+def _clearance_gradient(clear, ix, iy, step):
+    """Central-difference gradient of the clearance field at a node."""
+    nx, ny = clear.shape
+    a, b = min(ix + 1, nx - 1), max(ix - 1, 0)
+    c, d = min(iy + 1, ny - 1), max(iy - 1, 0)
+    gx = (clear[a, iy] - clear[b, iy]) / max((a - b) * step[0], 1e-12)
+    gy = (clear[ix, c] - clear[ix, d]) / max((c - d) * step[1], 1e-12)
+    return gx, gy
+
+
+@numba.njit(cache=True)
+def goal_hit_fraction(x, y, px, py, gx, gy, r):
+    """Smallest t in [0, 1] where the segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
+    dx, dy, ox, oy = px - x, py - y, x - gx, y - gy
+    c = ox * ox + oy * oy - r * r
+    if c <= 0.0:
+        return 0.0
+    a = dx * dx + dy * dy
+    b = 2.0 * (ox * dx + oy * dy)
+    disc = b * b - 4.0 * a * c
+    if a <= 0.0 or disc < 0.0:
+        return -1.0
+    t = (-b - np.sqrt(disc)) / (2.0 * a)
+    return t if 0.0 <= t <= 1.0 else -1.0
+
+
+@numba.njit(cache=True)
+def _time_step(v, par, step):
+    """Step tau keeping the foot within one cell in every axis (inf if the node cannot move)."""
+    tau = np.inf
+    turn = par[W_MAX] + par[D_PHI]
+    speed = min(max(v, 0.0), par[V_MAX]) + par[D_XY]
+    if turn > 0.0:
+        tau = min(tau, step[3] / turn)
+    if par[A_MAX] > 0.0:
+        tau = min(tau, step[2] / par[A_MAX])
+    if speed > 0.0:
+        tau = min(tau, min(step[0], step[1]) / speed)
+    return tau * par[TAU_SCALE]
+
+
+@numba.njit(cache=True)
+def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc):
+    """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC)."""
+    gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step)
+    if ttc:
+        gx, gy = -gx, -gy
+    g = np.hypot(gx, gy)
+    if g <= 1e-9 and ttc:  # flat value: push toward the nearest obstacle
+        gx, gy = _clearance_gradient(clear, ix, iy, step)
+        gx, gy = -gx, -gy
+        g = np.hypot(gx, gy)
+    if g <= 1e-9:
+        return 0.0, 0.0
+    return gx / g, gy / g
+
+
+@numba.njit(cache=True)
+def _fill_slab(values, free, lo, step, px, py, iv, ip, slab):
+    """xy interpolation over free corners at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
+
+    Returns the block's first v index, or -1 when no corner of the foot's cell is free.
+    """
+    nx, ny, nv, nphi = values.shape
+    jx, tx = _cell(px, lo[0], step[0], nx)
+    jy, ty = _cell(py, lo[1], step[1], ny)
+    w00 = (1.0 - tx) * (1.0 - ty) if free[jx, jy] else 0.0
+    w10 = tx * (1.0 - ty) if free[jx + 1, jy] else 0.0
+    w01 = (1.0 - tx) * ty if free[jx, jy + 1] else 0.0
+    w11 = tx * ty if free[jx + 1, jy + 1] else 0.0
+    total = w00 + w10 + w01 + w11
+    if total < 1e-9:
+        return -1
+    w00, w10, w01, w11 = w00 / total, w10 / total, w01 / total, w11 / total
+    bv = min(max(iv - 1, 0), nv - 3)
+    for k in range(3):
+        kv = bv + k
+        for m in range(3):
+            jp = (ip + nphi - 1 + m) % nphi
+            slab[k * 3 + m] = (w00 * values[jx, jy, kv, jp] + w10 * values[jx + 1, jy, kv, jp]
+                               + w01 * values[jx, jy + 1, kv, jp] + w11 * values[jx + 1, jy + 1, kv, jp])
+    return bv
+
+
+@numba.njit(cache=True)
+def _game(slab, bv, v, tau, par, lo, step, nv, ttc):
+    """Game over the slab: control (a, w) answers the heading disturbance sign; returns V at the foot."""
+    v_lo = max(0.0, lo[2])
+    v_hi = min(par[V_MAX], lo[2] + (nv - 1) * step[2])
+    w_max, a_max, dphi = par[W_MAX], par[A_MAX], par[D_PHI]
+    outer = np.inf if ttc else -np.inf
+    for si in range(2 if dphi > 0.0 else 1):
+        s = -1.0 if si == 0 else 1.0
+        w_cancel = min(max(-s * dphi, -w_max), w_max)
+        inner = -np.inf if ttc else np.inf
+        for ai in range(3):
+            vf = min(max(v + tau * (ai - 1) * a_max, v_lo), v_hi)  # the v bounds saturate the control
+            rv = min(max((vf - lo[2]) / step[2] - bv, 0.0), 2.0)
+            k = min(int(rv), 1)
+            fv = rv - k
+            for wi in range(3):
+                w = -w_max if wi == 0 else (w_cancel if wi == 1 else w_max)
+                rp = min(max(tau * (w + s * dphi) / step[3] + 1.0, 0.0), 2.0)
+                m = min(int(rp), 1)
+                fp = rp - m
+                lo_row = (1.0 - fp) * slab[k * 3 + m] + fp * slab[k * 3 + m + 1]
+                hi_row = (1.0 - fp) * slab[k * 3 + 3 + m] + fp * slab[k * 3 + 4 + m]
+                val = (1.0 - fv) * lo_row + fv * hi_row
+                inner = max(inner, val) if ttc else min(inner, val)
+        outer = min(outer, inner) if ttc else max(outer, inner)
+    return outer
+
+
+@numba.njit(cache=True)
+def update_node(values, free, clear, lo, step, par, cosp, sinp, ix, iy, iv, ip, slab):
+    """New value of one node: tau + the game's value at the foot, or the step's hit time/cap."""
+    nv = values.shape[2]
+    ttc = par[MODE] == TTC
+    cap = par[CAP]
+    x, y, v = lo[0] + ix * step[0], lo[1] + iy * step[1], lo[2] + iv * step[2]
+    tau = _time_step(v, par, step)
+    if not np.isfinite(tau):
+        return values[ix, iy, iv, ip]
+    vel = min(max(v, 0.0), par[V_MAX])
+    ux, uy = 0.0, 0.0
+    if par[D_XY] > 0.0:
+        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc)
+    px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
+    py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
+    if not ttc:
+        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        if t >= 0.0:
+            return t * tau
+    c1 = clearance_at(clear, lo, step, px, py)
+    cm = clearance_at(clear, lo, step, 0.5 * (x + px), 0.5 * (y + py))
+    if c1 < 0.0 or cm < 0.0:
+        if not ttc:
+            return cap
+        c0 = max(clearance_at(clear, lo, step, x, y), 0.0)
+        t = 0.5 * c0 / (c0 - cm) if cm < 0.0 else 0.5 + 0.5 * cm / (cm - c1)
+        return t * tau
+    bv = _fill_slab(values, free, lo, step, px, py, iv, ip, slab)
+    if bv < 0:
+        return tau if ttc else cap
+    return min(cap, tau + _game(slab, bv, v, tau, par, lo, step, nv, ttc))
+
+
+@numba.njit(cache=True)
+def _sweep_quadrant(values, active, free, clear, lo, step, par, cosp, sinp, slices, count, sx, sy, reverse):
+    """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change."""
+    nx, ny, nv, _ = values.shape
+    slab = np.empty(9)
+    change = 0.0
+    for a in range(nx):
+        ix = a if sx > 0 else nx - 1 - a
+        for b in range(ny):
+            iy = b if sy > 0 else ny - 1 - b
+            if not active[ix, iy]:
+                continue
+            for c in range(nv):
+                iv = nv - 1 - c if reverse else c
+                for d in range(count):
+                    ip = slices[count - 1 - d] if reverse else slices[d]
+                    old = values[ix, iy, iv, ip]
+                    new = update_node(values, free, clear, lo, step, par, cosp, sinp, ix, iy, iv, ip, slab)
+                    values[ix, iy, iv, ip] = new
+                    change = max(change, abs(new - old))
+    return change
+
+
+@numba.njit(cache=True, parallel=True)
+def sweep(values, active, free, clear, lo, step, par, cosp, sinp, slices, counts, signs, reverse):
+    """One iteration: each heading quadrant swept in the xy order its characteristics need.
+
+    The four quadrants hold disjoint phi slices and run in parallel; a thread may read a
+    neighbouring slice mid-update, which only changes which (valid, upper-bound) iterate it sees.
+    """
+    changes = np.zeros(4)
+    for q in numba.prange(4):
+        changes[q] = _sweep_quadrant(values, active, free, clear, lo, step, par, cosp, sinp, slices[q],
+                                     counts[q], signs[q, 0], signs[q, 1], reverse)
+    return changes.max()

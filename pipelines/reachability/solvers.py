@@ -1,0 +1,126 @@
+"""solve_ttr / solve_ttc: time-to-reach and time-to-collision value functions on a StateGrid."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy import ndimage
+
+from pipelines.dynamics import CarLimits, Disturbance
+from pipelines.reachability import kernels
+from pipelines.reachability.grid import StateGrid
+from pipelines.reachability.value_function import ValueFunction
+
+TAU_SCALE = 1.0  # the step moves the foot at most one cell along each axis
+
+
+def node_clearance(free: np.ndarray, spacing_xy) -> np.ndarray:
+    """Signed distance (m) of each node to the non-free nodes, the boundary halfway between them."""
+    half = 0.5 * min(spacing_xy)
+    if free.all():
+        return np.full(free.shape, 1e9)
+    outside = ndimage.distance_transform_edt(free, sampling=spacing_xy)
+    inside = ndimage.distance_transform_edt(~free, sampling=spacing_xy)
+    return np.where(free, outside - half, half - inside)
+
+
+def _check_maps(grid: StateGrid, free, clearance):
+    """Validated (free bool, clearance float64) arrays of shape (nx, ny)."""
+    free = np.asarray(free)
+    if free.shape != grid.shape[:2] or free.dtype != bool:
+        raise ValueError(f"free must be a bool array of shape {grid.shape[:2]} (nx, ny), got {free.dtype} {free.shape}")
+    if not free.any():
+        raise ValueError("free has no traversable node")
+    if clearance is None:
+        return free, node_clearance(free, grid.spacing[:2])
+    clearance = np.asarray(clearance, np.float64)
+    if clearance.shape != free.shape:
+        raise ValueError(f"clearance must have shape {free.shape} (nx, ny), got {clearance.shape}")
+    return free, np.ascontiguousarray(clearance)
+
+
+def _params(limits: CarLimits, disturbance: Disturbance, cap: float, mode: float, goal=(0.0, 0.0, -1.0)):
+    """The kernel's parameter vector."""
+    par = np.zeros(kernels.N_PAR)
+    par[[kernels.V_MAX, kernels.W_MAX, kernels.A_MAX]] = limits.v_max, limits.w_max, limits.a_max
+    par[[kernels.D_XY, kernels.D_PHI]] = abs(disturbance.xy), abs(disturbance.phi)
+    par[kernels.CAP], par[kernels.MODE], par[kernels.TAU_SCALE] = cap, mode, TAU_SCALE
+    par[[kernels.GOAL_X, kernels.GOAL_Y, kernels.GOAL_R]] = goal
+    return par
+
+
+def _quadrants(grid: StateGrid):
+    """phi slices per heading quadrant and the xy sweep order (against the heading) for each."""
+    phi = grid.axes[3]
+    sx = np.where(np.cos(phi) >= 0.0, -1, 1)
+    sy = np.where(np.sin(phi) >= 0.0, -1, 1)
+    signs = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int64)
+    slices = np.full((4, len(phi)), -1, np.int64)
+    counts = np.zeros(4, np.int64)
+    for q, (a, b) in enumerate(signs):
+        members = np.flatnonzero((sx == a) & (sy == b))
+        slices[q, : len(members)] = members
+        counts[q] = len(members)
+    return slices, counts, signs
+
+
+def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
+    """Sweep until the max change is at most tol; returns the stats dict."""
+    phi = grid.axes[3]
+    cosp, sinp = np.cos(phi), np.sin(phi)
+    slices, counts, signs = _quadrants(grid)
+    lo, step = grid.lo_array, grid.spacing
+    start = time.perf_counter()
+    change, it = np.inf, 0
+    while it < max_iterations and change > tol:
+        change = kernels.sweep(values, active, free, clear, lo, step, par, cosp, sinp, slices, counts, signs,
+                               bool(it % 2))
+        it += 1
+    seconds = time.perf_counter() - start
+    return {"iterations": it, "final_change": float(change), "seconds": seconds,
+            "nodes_per_second": grid.n_nodes / max(seconds, 1e-9),
+            "node_updates_per_second": grid.n_nodes * it / max(seconds, 1e-9)}
+
+
+def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLimits = CarLimits(),
+              disturbance: Disturbance = Disturbance(), cap: float = 100.0, clearance=None,
+              tol: float = 0.01, max_iterations: int = 100) -> ValueFunction:
+    """Minimum time (s) to reach the goal disc (any v, phi) avoiding non-free space, worst-case disturbance.
+
+    `free[ix, iy]` marks traversable (x, y) nodes; `clearance[ix, iy]` (optional) is the signed
+    distance (m) to the non-free region and places walls between nodes. `cap` where unreachable.
+    """
+    free, clear = _check_maps(grid, free, clearance)
+    gx, gy = float(goal_xy[0]), float(goal_xy[1])
+    if not grid.contains_xy((gx, gy)):
+        raise ValueError(f"goal ({gx:.2f}, {gy:.2f}) is outside the grid x [{grid.lo[0]}, {grid.hi[0]}], "
+                         f"y [{grid.lo[1]}, {grid.hi[1]}]")
+    goal_clear = kernels.clearance_at(clear, grid.lo_array, grid.spacing, gx, gy)
+    nearest = tuple(np.clip(np.round((np.array([gx, gy]) - grid.lo_array[:2]) / grid.spacing[:2]).astype(int),
+                            0, np.array(grid.shape[:2]) - 1))
+    if goal_clear < 0.0 or not free[nearest]:
+        raise ValueError(f"goal ({gx:.2f}, {gy:.2f}) is inside an obstacle (clearance {goal_clear:.3f} m)")
+    if goal_radius < 0:
+        raise ValueError(f"goal_radius must be >= 0, got {goal_radius}")
+    xs, ys = grid.xy_nodes()
+    in_goal = np.hypot(xs - gx, ys - gy) <= goal_radius
+    values = np.full(grid.shape, cap, np.float32)
+    values[in_goal & free] = 0.0
+    par = _params(limits, disturbance, cap, kernels.TTR, (gx, gy, float(goal_radius)))
+    stats = _iterate(grid, values, free & ~in_goal, free, clear, par, tol, max_iterations)
+    return ValueFunction(grid, values, cap, stats)
+
+
+def solve_ttc(grid: StateGrid, free, limits: CarLimits = CarLimits(), disturbance: Disturbance = Disturbance(),
+              cap: float = 100.0, clearance=None, tol: float = 0.01, max_iterations: int = 100) -> ValueFunction:
+    """Maximum time (s) before a collision under the worst-case disturbance, capped at `cap`; 0 in obstacles.
+
+    The grid edge counts as a wall. `clearance` as in solve_ttr.
+    """
+    free, clear = _check_maps(grid, free, clearance)
+    values = np.full(grid.shape, cap, np.float32)
+    values[~free] = 0.0
+    par = _params(limits, disturbance, cap, kernels.TTC)
+    stats = _iterate(grid, values, free.copy(), free, clear, par, tol, max_iterations)
+    return ValueFunction(grid, values, cap, stats)

@@ -1,0 +1,128 @@
+"""Config entries -> Buildings: procedural plans, ROS maps or meshes, with a content fingerprint."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from pipelines.world.mesh import load_mesh_building
+from pipelines.world.occupancy import MapError, OccupancyMap
+from pipelines.world.procedural import ProceduralSpec, procedural_map
+from pipelines.world.rosmap import load_rosmap, read_metadata
+
+FINGERPRINT_VERSION = 1  # bump when a loader's output changes for the same inputs
+SOURCES = ("procedural", "rosmap", "mesh")
+MESH_OPTIONS = ("resolution", "band", "up_axis", "floor_z")
+ENTRY_KEYS = {"procedural": ("name",), "rosmap": ("name",), "mesh": ("name",) + MESH_OPTIONS}
+
+
+@dataclass(frozen=True, eq=False)
+class Building:
+    """A named building: its floor map, where it came from, room labels and mesh when known."""
+
+    name: str
+    map: OccupancyMap
+    source: str  # 'procedural', 'rosmap' or 'mesh'
+    rooms: np.ndarray | None = None
+    mesh: trimesh.Scene | None = None
+
+    def scene(self, seed: int = 0) -> trimesh.Scene:
+        """The 3D scene to render: the mesh itself, or the map extruded into walls."""
+        if self.mesh is not None:
+            return self.mesh
+        from pipelines.world.scene import extrude
+
+        return extrude(self.map, self.rooms, seed)
+
+
+def load_building(entry: dict, base_dir) -> Building:
+    """Build the Building a config entry describes; relative paths are taken from `base_dir`."""
+    kind = _kind(entry)
+    name = entry.get("name")
+    if kind == "procedural":
+        spec = procedural_spec(entry)
+        name = name or f"procedural-{spec.seed}"
+        omap, rooms = procedural_map(spec, name)
+        return Building(str(name), omap, kind, rooms=rooms)
+    path = _path(entry[kind], base_dir, entry)
+    if kind == "rosmap":
+        omap = load_rosmap(path, name=name)
+        return Building(omap.name, omap, kind)
+    options = {k: entry[k] for k in MESH_OPTIONS if k in entry}
+    if "band" in options:
+        options["band"] = tuple(options["band"])
+    omap, scene = load_mesh_building(path, name=name, **options)
+    return Building(omap.name, omap, kind, mesh=scene)
+
+
+def procedural_spec(entry: dict) -> ProceduralSpec:
+    """The ProceduralSpec of a `{procedural: {...}}` entry; unknown fields are errors."""
+    fields = entry["procedural"]
+    if fields is None:
+        fields = {}
+    if not isinstance(fields, dict):
+        raise MapError(f"building entry {entry!r}: procedural must be a mapping of spec fields")
+    known = {f.name for f in dataclasses.fields(ProceduralSpec)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise MapError(f"building entry {entry!r}: unknown procedural field(s) {', '.join(unknown)}; "
+                       f"known: {', '.join(sorted(known))}")
+    try:
+        return ProceduralSpec(**fields)
+    except (TypeError, ValueError) as err:
+        raise MapError(f"building entry {entry!r}: {err}") from None
+
+
+def building_fingerprint(entry: dict, base_dir) -> str:
+    """sha256 (hex) of the entry, resolved procedural spec and the bytes of the files it names."""
+    kind = _kind(entry)
+    digest = hashlib.sha256(f"reachnav-building-v{FINGERPRINT_VERSION}".encode())
+    described = dict(entry)
+    if kind == "procedural":
+        described["procedural"] = dataclasses.asdict(procedural_spec(entry))
+    digest.update(json.dumps(described, sort_keys=True, default=str).encode())
+    if kind != "procedural":
+        for path in _referenced_files(kind, _path(entry[kind], base_dir, entry)):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _kind(entry) -> str:
+    """The entry's source key; MapError naming the entry for anything else."""
+    if not isinstance(entry, dict):
+        raise MapError(f"building entry {entry!r}: expected a mapping like {{procedural: {{seed: 0}}}}")
+    kinds = [k for k in SOURCES if k in entry]
+    if len(kinds) != 1:
+        raise MapError(f"building entry {entry!r}: expected exactly one of {', '.join(SOURCES)}")
+    extra = sorted(set(entry) - {kinds[0], *ENTRY_KEYS[kinds[0]]})
+    if extra:
+        allowed = ", ".join(ENTRY_KEYS[kinds[0]])
+        raise MapError(f"building entry {entry!r}: unknown key(s) {', '.join(map(str, extra))}; "
+                       f"a {kinds[0]} entry also takes: {allowed}")
+    return kinds[0]
+
+
+def _path(value, base_dir, entry) -> Path:
+    """A file path of an entry, resolved against base_dir, which must exist."""
+    if not isinstance(value, (str, Path)):
+        raise MapError(f"building entry {entry!r}: expected a file path, got {value!r}")
+    path = Path(value).expanduser()
+    path = path if path.is_absolute() else Path(base_dir) / path
+    if not path.is_file():
+        raise MapError(f"building entry {entry!r}: file {path} not found")
+    return path
+
+
+def _referenced_files(kind: str, path: Path) -> list[Path]:
+    """The files whose bytes define the building: the YAML and its image, or the mesh."""
+    if kind == "rosmap":
+        return [path, read_metadata(path)["image"]]
+    return [path]
+
