@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipelines.dynamics import DT, Disturbance, wrap_angle
-from pipelines.simulation import EpisodeResult, Plan, Task, run_episode
+from pipelines.simulation import EpisodeResult, Plan, Task, goal_distance, run_episode
 
 A_DT = 0.4 * DT  # speed gained per step at a_max
 
@@ -189,3 +189,11 @@ def test_result_json_round_trip(corridor):
         assert a["step"] == b["step"]
         np.testing.assert_array_equal(a["controls"], b["controls"])
         np.testing.assert_array_equal(a["waypoint"], b["waypoint"])
+
+
+def test_goal_distance_is_the_straight_distance_in_a_corridor(corridor):
+    x = np.linspace(1.0, 4.0, 61)
+    d = goal_distance(corridor, np.array([4.6, 1.025]), np.column_stack([x, np.full_like(x, 1.0)]))
+    np.testing.assert_allclose(d, np.hypot(4.6 - x, 0.025), atol=0.01)
+    walls = goal_distance(corridor, np.array([4.6, 1.025]), np.array([[0.05, 1.0], [7.0, 1.0]]))
+    assert np.isinf(walls).all()

@@ -1,0 +1,118 @@
+"""Bench the MPC expert: one replan on one core with the full candidate grid on paper-size maps.
+
+Prints the replan time (target <= 30 ms) and how much scoring candidates on a time-subsampled
+horizon (cost stride) changes the chosen waypoint against scoring every step.
+"""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numba
+import numpy as np
+from scipy import ndimage
+
+from pipelines.planning import Expert, ReachabilityCost
+from pipelines.planning.splines import build_candidates
+
+SHAPE = (120, 100, 9, 30)  # x, y at 0.1 m, v at 0.1 m/s over [-0.1, 0.7], 30 headings
+GRID = SimpleNamespace(lo=np.array([0.0, 0.0, -0.1, -np.pi]),
+                       spacing=np.array([0.1, 0.1, 0.1, 2 * np.pi / 30]), shape=SHAPE)
+
+
+def smooth_random(rng, scale: float, offset: float) -> np.ndarray:
+    """Random values, Gaussian-smoothed over about a metre, rescaled to [offset, offset + scale]."""
+    a = ndimage.gaussian_filter(rng.standard_normal(SHAPE), (8, 8, 2, 4), mode="wrap")
+    return (offset + scale * (a - a.min()) / (a.max() - a.min())).astype(np.float32)
+
+
+def structured_maps(rng, goal=(9.0, 5.0)):
+    """TTR ~ distance / v_max plus a heading term, TTC from random round obstacles (clearance)."""
+    x = np.arange(SHAPE[0]) * 0.1
+    y = np.arange(SHAPE[1]) * 0.1
+    phi = -np.pi + np.arange(SHAPE[3]) * 2 * np.pi / 30
+    xx, yy = np.meshgrid(x, y, indexing="ij")
+    bearing = np.arctan2(goal[1] - yy, goal[0] - xx)
+    ttr = (np.hypot(xx - goal[0], yy - goal[1]) / 0.6)[:, :, None, None] + 2.0 * (
+        1 - np.cos(phi[None, None, None, :] - bearing[:, :, None, None]))
+    ttr = np.broadcast_to(ttr, SHAPE)
+    centres = rng.uniform([0, 0], [12, 10], size=(12, 2))
+    clear = np.min(np.hypot(xx[..., None] - centres[:, 0], yy[..., None] - centres[:, 1]), axis=2) - 0.5
+    ttc = np.clip(clear / 0.1, 0, 100)[:, :, None, None] * np.ones(SHAPE)
+    return ttr.astype(np.float32), ttc.astype(np.float32)
+
+
+def time_replan(expert, state, goal, repeats=30) -> tuple[float, float]:
+    """(min, median) wall time of expert.plan in ms."""
+    expert.plan(state, goal)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        expert.plan(state, goal)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * min(times), 1e3 * float(np.median(times))
+
+
+def stride_study(cost, rng, strides=(2, 4, 6), n_states=40):
+    """For random states: how often a stride-s choice equals the every-step choice, and its regret."""
+    expert = Expert(cost)
+    full = {}
+    rows = {s: [0, []] for s in strides}
+    for _ in range(n_states):
+        state = np.array([rng.uniform(3, 9), rng.uniform(2.5, 7.5), rng.uniform(0, 0.6),
+                          rng.uniform(-np.pi, np.pi)])
+        v_bin = expert.library.speed_bin(state[2]) * expert.library.speed_step
+        if v_bin not in full:
+            full[v_bin] = build_candidates(v_bin, expert.grid.points, expert.limits, 6.0, 120, 1)
+        pose = state[[0, 1, 3]]
+        exact = cost.evaluate(full[v_bin].states, pose)
+        best = exact.min()
+        spread = np.percentile(exact, 90) - best
+        for s in strides:
+            sub = build_candidates(v_bin, expert.grid.points, expert.limits, 6.0, 120, s) \
+                if s != 1 else full[v_bin]
+            pick = int(np.argmin(cost.evaluate(sub.states, pose)))
+            rows[s][0] += int(exact[pick] == best)
+            rows[s][1].append((exact[pick] - best) / max(spread, 1e-9))
+    for s in strides:
+        same, regret = rows[s]
+        print(f"  stride {s}: same choice {same}/{n_states}, regret (full-horizon cost, fraction of "
+              f"the best-to-90th-percentile spread) mean {np.mean(regret):.4f} max {np.max(regret):.4f}")
+
+
+def main():
+    numba.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    ttr = SimpleNamespace(values=smooth_random(rng, 60.0, 0.0), grid=GRID)
+    ttc = SimpleNamespace(values=smooth_random(rng, 60.0, 40.0), grid=GRID)
+    shifted = SimpleNamespace(lo=GRID.lo + np.array([0.05, 0.05, 0, 0]), spacing=GRID.spacing,
+                              shape=SHAPE)
+    ttc_misaligned = SimpleNamespace(values=ttc.values, grid=shifted)
+    goal = (9.0, 5.0)
+    print(f"value maps {SHAPE}, float32; one numba thread")
+    for label, c in (("aligned TTR/TTC grids (one combined lookup)", ReachabilityCost(ttr, ttc)),
+                     ("misaligned grids (two lookups)", ReachabilityCost(ttr, ttc_misaligned))):
+        for stride in (1, 4):
+            expert = Expert(c, cost_stride=stride)
+            for v0 in (0.0, 0.3):
+                state = np.array([6.0, 5.0, v0, 0.3])
+                n = len(expert.candidates(v0))
+                t_min, t_med = time_replan(expert, state, goal)
+                print(f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
+                      f"replan min {t_min:.1f} ms, median {t_med:.1f} ms")
+    t0 = time.perf_counter()
+    build_candidates(0.0, Expert(ReachabilityCost(ttr, ttc)).grid.points,
+                     Expert(ReachabilityCost(ttr, ttc)).limits, 6.0, 120, 4)
+    print(f"building one speed bin's candidate set (21,483 splines, one thread): "
+          f"{1e3 * (time.perf_counter() - t0):.0f} ms")
+    print("cost-stride study, random smooth maps:")
+    stride_study(ReachabilityCost(ttr, ttc), rng)
+    s_ttr, s_ttc = structured_maps(rng)
+    print("cost-stride study, distance TTR and obstacle TTC:")
+    stride_study(ReachabilityCost(SimpleNamespace(values=s_ttr, grid=GRID),
+                                  SimpleNamespace(values=s_ttc, grid=GRID)), rng)
+
+
+if __name__ == "__main__":
+    main()
