@@ -103,18 +103,23 @@ def region_labels(map: OccupancyMap, rooms: np.ndarray | None) -> np.ndarray:
     return labels[idx[0], idx[1]]
 
 
-def furniture_components(map: OccupancyMap, max_area_m2: float) -> np.ndarray:
-    """Component id (>= 0) of blocked cells in small blobs clear of the map border, -1 elsewhere."""
-    comps, n = ndimage.label(map.blocked, structure=np.ones((3, 3)))
+def furniture_components(map: OccupancyMap, max_area_m2: float, rooms: np.ndarray | None = None) -> np.ndarray:
+    """Component id (>= 0) of furniture cells, -1 elsewhere.
+
+    With room labels, furniture is the blocked cells inside a room (label >= 0; walls are -1);
+    without, it is the small blocked blobs (at most `max_area_m2`) clear of the map border.
+    """
+    candidates = map.blocked if rooms is None else map.blocked & (np.asarray(rooms) >= 0)
+    comps, n = ndimage.label(candidates, structure=np.ones((3, 3)))
     if n == 0:
         return np.full(map.shape, -1, np.int64)
-    area = np.bincount(comps.ravel(), minlength=n + 1) * map.resolution**2
-    border = np.unique(np.concatenate([comps[0], comps[-1], comps[:, 0], comps[:, -1]]))
-    small = area <= max_area_m2
-    small[0] = False
-    small[border] = False
+    keep = np.ones(n + 1, bool)
+    if rooms is None:
+        keep = np.bincount(comps.ravel(), minlength=n + 1) * map.resolution**2 <= max_area_m2
+        keep[np.unique(np.concatenate([comps[0], comps[-1], comps[:, 0], comps[:, -1]]))] = False
+    keep[0] = False
     ids = np.full(n + 1, -1, np.int64)
-    ids[small] = np.arange(small.sum())
+    ids[keep] = np.arange(keep.sum())
     return ids[comps]
 
 
@@ -166,7 +171,8 @@ def extrude(
     """A camera scene from an occupancy map: geometries 'floor', 'walls' and (if any) 'furniture'.
 
     World x, y in metres from the map's origin and resolution, z up. Blocked cells (occupied or
-    unknown) become walls, except small blobs away from the border, which become lower furniture.
+    unknown) become walls, except furniture, which is lower: blocked cells with a room label >= 0
+    when `rooms` is given (walls are -1), else small blobs away from the border.
     Colours per room (floor, walls) and per furniture piece are drawn from `seed`; they are listed
     in `scene.metadata['colors']` (uint8 RGB, floors before the tile tones), rooms in the order of
     `scene.metadata['room_labels']`.
@@ -178,7 +184,7 @@ def extrude(
     n_rooms = int(labels.max()) + 1
     floor_colors = random_colors(rng, n_rooms, FLOOR_SV)
     wall_colors = random_colors(rng, n_rooms, WALL_SV)
-    furniture = furniture_components(map, furniture_max_area_m2)
+    furniture = furniture_components(map, furniture_max_area_m2, rooms)
     n_furniture = int(furniture.max()) + 1
     furniture_colors = random_colors(rng, n_furniture, FURNITURE_SV)
     furniture_heights = rng.uniform(*FURNITURE_HEIGHT_M, n_furniture)

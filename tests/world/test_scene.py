@@ -19,6 +19,7 @@ def two_rooms():
     rooms = np.zeros(g.shape, int)
     rooms[:, 61:] = 1
     rooms[g] = -1
+    rooms[20:25, 20:25] = 0  # furniture keeps its room's label; walls are -1
     return OccupancyMap(g, RES, origin=(1.0, -2.0)), rooms
 
 
@@ -123,6 +124,18 @@ def test_furniture_is_small_blobs_away_from_the_border():
     comps = furniture_components(OccupancyMap(g, RES), max_area_m2=1.0)
     assert (comps[10:13, 10:13] == 0).all()
     assert (comps[g & ~np.pad(np.ones((3, 3), bool), ((10, 27), (10, 27)))] == -1).all()
+
+
+def test_with_rooms_furniture_against_a_wall_is_furniture():
+    occupancy, rooms = two_rooms()
+    g = occupancy.occupied.copy()
+    g[2:6, 30:40] = True  # a sideboard flush against the bottom wall, labelled room 0
+    rooms[2:6, 30:40] = 0
+    m = OccupancyMap(g, RES, origin=occupancy.origin)
+    with_rooms = furniture_components(m, 2.0, rooms)
+    assert with_rooms.max() == 1 and (with_rooms[2:6, 30:40] >= 0).all()
+    assert (with_rooms[rooms == -1] == -1).all()
+    assert (furniture_components(m, 2.0)[2:6, 30:40] == -1).all()  # without labels it joins the wall
 
 
 def test_rooms_of_the_wrong_shape_are_refused():

@@ -1,0 +1,72 @@
+"""`reachnav train`: a WayPtNav (waypoint) or end-to-end (controls) network per head and expert."""
+
+from __future__ import annotations
+
+import time
+
+from pipelines.config import Config
+from pipelines.stages import common
+from pipelines.stages.units import damaged_units
+from pipelines.store import Artifact, StoreError
+
+MODEL = "model.pt"
+
+
+def run(session, force: bool = False):
+    """Train every model the config asks for; yields closing lines."""
+    plan = common.plan_for(session)
+    for (head, expert), art in plan.train.items():
+        yield train_model(session, head, expert, art, plan.generate[expert], force)
+
+
+def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, force: bool) -> str:
+    """Train one model from one generate artifact, resuming from its last checkpoint."""
+    from pipelines.learning.training import train
+
+    cfg: Config = session.config
+    label = f"train [{head}-{expert}]"
+    manifest = common.require(data, f"the {expert} dataset", "reachnav generate")
+    bad = damaged_units(data, manifest.get("units", {}))
+    if bad:
+        raise StoreError(f"{data.path}: damaged shards {', '.join(bad)}; rerun `reachnav generate` "
+                         "to redo them before training")
+    skip = common.finished(label, art, force)
+    if skip:
+        return skip
+    shards = [str(data.path / s["path"]) for s in manifest["shards"] if s["samples"] > 0]
+    if not shards:
+        raise StoreError(f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
+                         "see its episodes.jsonl")
+    split = _split(cfg, manifest, shards)
+    start = time.perf_counter()
+    with art.lock():
+        summary = train(_spec(cfg, head, session.workers), shards, shards, manifest["normalization"],
+                        art.path, progress=session.progress, split=split)
+        art.write_manifest({"head": head, "expert": expert, "model": MODEL, "summary": summary,
+                            "split": split}, cfg.to_dict(), {"generate": data.key})
+    wall = time.perf_counter() - start
+    return (f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
+            f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}")
+
+
+def _spec(cfg: Config, head: str, workers: int):
+    """The training arguments of one model."""
+    from pipelines.learning.training import TrainSpec
+
+    t = cfg.train
+    return TrainSpec(head=head, backbone=t.backbone, image_size=t.image_size, batch_size=t.batch_size,
+                     lr=t.lr, weight_decay=t.weight_decay, epochs=t.epochs, seed=t.seed,
+                     augment_prob=t.augment_prob, num_workers=max(0, workers - 1),
+                     backbone_weights=t.backbone_weights or None)
+
+
+def _split(cfg: Config, manifest: dict, shards: list[str]) -> dict:
+    """Train/validation split by episode, or by building (the last training building validates)."""
+    from pipelines.learning.data import shard_episodes, split_by_building, split_by_episode
+
+    if cfg.train.split_by == "episode":
+        return split_by_episode(shard_episodes(shards), cfg.train.val_fraction, cfg.train.seed)
+    entries = [e for e in manifest["shards"] if e["samples"] > 0]
+    by_shard = {s: e["buildings"] for s, e in zip(shards, entries)}
+    buildings = sorted({b for names in by_shard.values() for b in names})
+    return split_by_building(by_shard, buildings[-1:])
