@@ -12,6 +12,9 @@ import numpy as np
 # par layout (float64 array)
 V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE = range(11)
 N_PAR = 11
+# step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
+# fraction, then per (disturbance sign, w) (2 x 3): slab column and fraction
+T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21
 TTR, TTC = 0.0, 1.0
 
 
@@ -88,21 +91,6 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
 
 
 @numba.njit(cache=True)
-def _time_step(v, par, step):
-    """Step tau keeping the foot within one cell in every axis (inf if the node cannot move)."""
-    tau = np.inf
-    turn = par[W_MAX] + par[D_PHI]
-    speed = min(max(v, 0.0), par[V_MAX]) + par[D_XY]
-    if turn > 0.0:
-        tau = min(tau, step[3] / turn)
-    if par[A_MAX] > 0.0:
-        tau = min(tau, step[2] / par[A_MAX])
-    if speed > 0.0:
-        tau = min(tau, min(step[0], step[1]) / speed)
-    return tau * par[TAU_SCALE]
-
-
-@numba.njit(cache=True)
 def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc):
     """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC)."""
     gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step)
@@ -119,10 +107,10 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc):
 
 
 @numba.njit(cache=True)
-def _fill_slab(values, free, lo, step, px, py, iv, ip, slab):
+def _fill_slab(values, free, lo, step, px, py, bv, ip, slab):
     """xy interpolation over free corners at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
 
-    Returns the block's first v index, or -1 when no corner of the foot's cell is free.
+    Returns False when no corner of the foot's cell is free.
     """
     nx, ny, nv, nphi = values.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
@@ -133,84 +121,101 @@ def _fill_slab(values, free, lo, step, px, py, iv, ip, slab):
     w11 = tx * ty if free[jx + 1, jy + 1] else 0.0
     total = w00 + w10 + w01 + w11
     if total < 1e-9:
-        return -1
+        return False
     w00, w10, w01, w11 = w00 / total, w10 / total, w01 / total, w11 / total
-    bv = min(max(iv - 1, 0), nv - 3)
     for k in range(3):
         kv = bv + k
         for m in range(3):
-            jp = (ip + nphi - 1 + m) % nphi
+            jp = ip - 1 + m
+            jp = jp + nphi if jp < 0 else (jp - nphi if jp >= nphi else jp)
             slab[k * 3 + m] = (w00 * values[jx, jy, kv, jp] + w10 * values[jx + 1, jy, kv, jp]
                                + w01 * values[jx, jy + 1, kv, jp] + w11 * values[jx + 1, jy + 1, kv, jp])
-    return bv
+    return True
 
 
 @numba.njit(cache=True)
-def _game(slab, bv, v, tau, par, lo, step, nv, ttc):
-    """Game over the slab: control (a, w) answers the heading disturbance sign; returns V at the foot."""
-    v_lo = max(0.0, lo[2])
-    v_hi = min(par[V_MAX], lo[2] + (nv - 1) * step[2])
-    w_max, a_max, dphi = par[W_MAX], par[A_MAX], par[D_PHI]
+def _game(slab, tab, iv, n_signs, ttc):
+    """Game over the slab: the control (a, w) answers the heading disturbance's sign."""
     outer = np.inf if ttc else -np.inf
-    for si in range(2 if dphi > 0.0 else 1):
-        s = -1.0 if si == 0 else 1.0
-        w_cancel = min(max(-s * dphi, -w_max), w_max)
+    for si in range(n_signs):
         inner = -np.inf if ttc else np.inf
-        for ai in range(3):
-            vf = min(max(v + tau * (ai - 1) * a_max, v_lo), v_hi)  # the v bounds saturate the control
-            rv = min(max((vf - lo[2]) / step[2] - bv, 0.0), 2.0)
-            k = min(int(rv), 1)
-            fv = rv - k
-            for wi in range(3):
-                w = -w_max if wi == 0 else (w_cancel if wi == 1 else w_max)
-                rp = min(max(tau * (w + s * dphi) / step[3] + 1.0, 0.0), 2.0)
-                m = min(int(rp), 1)
-                fp = rp - m
-                lo_row = (1.0 - fp) * slab[k * 3 + m] + fp * slab[k * 3 + m + 1]
-                hi_row = (1.0 - fp) * slab[k * 3 + 3 + m] + fp * slab[k * 3 + 4 + m]
-                val = (1.0 - fv) * lo_row + fv * hi_row
+        for wi in range(3):
+            m = int(tab[iv, T_MW + 3 * si + wi])
+            fp = tab[iv, T_FW + 3 * si + wi]
+            p0 = (1.0 - fp) * slab[m] + fp * slab[m + 1]
+            p1 = (1.0 - fp) * slab[3 + m] + fp * slab[4 + m]
+            p2 = (1.0 - fp) * slab[6 + m] + fp * slab[7 + m]
+            for ai in range(3):
+                k = int(tab[iv, T_KA + ai])
+                fv = tab[iv, T_FA + ai]
+                lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
+                val = (1.0 - fv) * lo_v + fv * hi_v
                 inner = max(inner, val) if ttc else min(inner, val)
         outer = min(outer, inner) if ttc else max(outer, inner)
     return outer
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, lo, step, par, cosp, sinp, ix, iy, iv, ip, slab):
+def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
+    """Hit time (TTC) or cap (TTR) if the step leaves free space; -1 if it stays free."""
+    c1 = clearance_at(clear, lo, step, px, py)
+    cm = clearance_at(clear, lo, step, 0.5 * (x + px), 0.5 * (y + py))
+    if c1 >= 0.0 and cm >= 0.0:
+        return -1.0
+    if not ttc:
+        return cap
+    c0 = max(clearance_at(clear, lo, step, x, y), 0.0)
+    t = 0.5 * c0 / (c0 - cm) if cm < 0.0 else 0.5 + 0.5 * cm / (cm - c1)
+    return t * tau
+
+
+@numba.njit(cache=True)
+def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap."""
-    nv = values.shape[2]
     ttc = par[MODE] == TTC
     cap = par[CAP]
-    x, y, v = lo[0] + ix * step[0], lo[1] + iy * step[1], lo[2] + iv * step[2]
-    tau = _time_step(v, par, step)
+    tau = tab[iv, T_TAU]
     if not np.isfinite(tau):
         return values[ix, iy, iv, ip]
-    vel = min(max(v, 0.0), par[V_MAX])
+    x, y = lo[0] + ix * step[0], lo[1] + iy * step[1]
+    vel = tab[iv, T_VEL]
     ux, uy = 0.0, 0.0
     if par[D_XY] > 0.0:
         ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc)
     px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
     py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
-    if not ttc:
+    if not ttc and par[GOAL_R] >= 0.0:
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
-    c1 = clearance_at(clear, lo, step, px, py)
-    cm = clearance_at(clear, lo, step, 0.5 * (x + px), 0.5 * (y + py))
-    if c1 < 0.0 or cm < 0.0:
-        if not ttc:
-            return cap
-        c0 = max(clearance_at(clear, lo, step, x, y), 0.0)
-        t = 0.5 * c0 / (c0 - cm) if cm < 0.0 else 0.5 + 0.5 * cm / (cm - c1)
-        return t * tau
-    bv = _fill_slab(values, free, lo, step, px, py, iv, ip, slab)
-    if bv < 0:
+    if not safe[ix, iy]:
+        hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
+        if hit >= 0.0:
+            return hit
+    if not _fill_slab(values, free, lo, step, px, py, int(tab[iv, T_BV]), ip, slab):
         return tau if ttc else cap
-    return min(cap, tau + _game(slab, bv, v, tau, par, lo, step, nv, ttc))
+    n_signs = 2 if par[D_PHI] > 0.0 else 1
+    return min(cap, tau + _game(slab, tab, iv, n_signs, ttc))
+
+
+@numba.njit(cache=True, inline="always")
+def _near_dirty(dirty_prev, dirty_cur, ix, iy):
+    """True if any column in the 3 x 3 neighbourhood changed last iteration or in this one."""
+    nx, ny = dirty_prev.shape
+    for a in range(max(ix - 1, 0), min(ix + 2, nx)):
+        for b in range(max(iy - 1, 0), min(iy + 2, ny)):
+            if dirty_prev[a, b] or dirty_cur[a, b]:
+                return True
+    return False
 
 
 @numba.njit(cache=True)
-def _sweep_quadrant(values, active, free, clear, lo, step, par, cosp, sinp, slices, count, sx, sy, reverse):
-    """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change."""
+def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
+                    reverse, dirty_prev, dirty_cur, lock_eps):
+    """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
+
+    Columns whose 3 x 3 neighbourhood has not changed are skipped: their update would not change.
+    """
     nx, ny, nv, _ = values.shape
     slab = np.empty(9)
     change = 0.0
@@ -218,21 +223,26 @@ def _sweep_quadrant(values, active, free, clear, lo, step, par, cosp, sinp, slic
         ix = a if sx > 0 else nx - 1 - a
         for b in range(ny):
             iy = b if sy > 0 else ny - 1 - b
-            if not active[ix, iy]:
+            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy):
                 continue
+            col = 0.0
             for c in range(nv):
                 iv = nv - 1 - c if reverse else c
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
-                    new = update_node(values, free, clear, lo, step, par, cosp, sinp, ix, iy, iv, ip, slab)
+                    new = update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab)
                     values[ix, iy, iv, ip] = new
-                    change = max(change, abs(new - old))
+                    col = max(col, abs(new - old))
+            if col > lock_eps:
+                dirty_cur[ix, iy] = True
+            change = max(change, col)
     return change
 
 
 @numba.njit(cache=True, parallel=True)
-def sweep(values, active, free, clear, lo, step, par, cosp, sinp, slices, counts, signs, reverse):
+def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
+          dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
     The four quadrants hold disjoint phi slices and run in parallel; a thread may read a
@@ -240,6 +250,6 @@ def sweep(values, active, free, clear, lo, step, par, cosp, sinp, slices, counts
     """
     changes = np.zeros(4)
     for q in numba.prange(4):
-        changes[q] = _sweep_quadrant(values, active, free, clear, lo, step, par, cosp, sinp, slices[q],
-                                     counts[q], signs[q, 0], signs[q, 1], reverse)
+        changes[q] = _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices[q],
+                                     counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev, dirty_cur, lock_eps)
     return changes.max()

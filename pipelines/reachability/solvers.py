@@ -65,22 +65,60 @@ def _quadrants(grid: StateGrid):
     return slices, counts, signs
 
 
+def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
+    """Per v node: the step tau (foot within one cell on every axis), speed and slab coordinates."""
+    lo, h, nv = grid.lo_array, grid.spacing, grid.shape[2]
+    v = grid.axes[2]
+    v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
+    d_xy, d_phi = par[kernels.D_XY], par[kernels.D_PHI]
+    vel = np.clip(v, 0.0, v_max)
+    with np.errstate(divide="ignore"):
+        tau = np.minimum.reduce([np.full(nv, h[3] / (w_max + d_phi)), np.full(nv, h[2] / a_max),
+                                 min(h[0], h[1]) / (vel + d_xy)]) * par[kernels.TAU_SCALE]
+    t = np.where(np.isfinite(tau), tau, 0.0)
+    tab = np.zeros((nv, kernels.N_TAB))
+    tab[:, kernels.T_TAU], tab[:, kernels.T_VEL] = tau, vel
+    bv = np.clip(np.arange(nv) - 1, 0, nv - 3)
+    tab[:, kernels.T_BV] = bv
+    v_lo, v_hi = max(0.0, lo[2]), min(v_max, grid.hi[2])
+    for ai, a in enumerate((-a_max, 0.0, a_max)):
+        rv = np.clip((np.clip(v + t * a, v_lo, v_hi) - lo[2]) / h[2] - bv, 0.0, 2.0)
+        k = np.minimum(np.floor(rv), 1.0)
+        tab[:, kernels.T_KA + ai], tab[:, kernels.T_FA + ai] = k, rv - k
+    for si, s in enumerate((-1.0, 1.0)):
+        cancel = np.clip(-s * d_phi, -w_max, w_max)
+        for wi, w in enumerate((-w_max, cancel, w_max)):
+            rp = np.clip(t * (w + s * d_phi) / h[3] + 1.0, 0.0, 2.0)
+            m = np.minimum(np.floor(rp), 1.0)
+            tab[:, kernels.T_MW + 3 * si + wi], tab[:, kernels.T_FW + 3 * si + wi] = m, rp - m
+    return tab
+
+
+def _safe_nodes(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
+    """Nodes so far from walls and the grid edge that no step from them can leave free space."""
+    xs, ys = grid.xy_nodes()
+    box = np.minimum.reduce([xs - grid.lo[0], grid.hi[0] - xs, ys - grid.lo[1], grid.hi[1] - ys])
+    return np.minimum(clear, box) > 3.0 * grid.spacing[:2].max()
+
+
 def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     """Sweep until the max change is at most tol; returns the stats dict."""
     phi = grid.axes[3]
     cosp, sinp = np.cos(phi), np.sin(phi)
     slices, counts, signs = _quadrants(grid)
-    lo, step = grid.lo_array, grid.spacing
+    lo, step, tab, safe = grid.lo_array, grid.spacing, step_table(grid, par), _safe_nodes(grid, clear)
+    dirty_prev = np.ones(grid.shape[:2], bool)
     start = time.perf_counter()
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
-        change = kernels.sweep(values, active, free, clear, lo, step, par, cosp, sinp, slices, counts, signs,
-                               bool(it % 2))
+        dirty_cur = np.zeros(grid.shape[:2], bool)
+        change = kernels.sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts,
+                               signs, bool(it % 2), dirty_prev, dirty_cur, 0.1 * tol)
+        dirty_prev = dirty_cur
         it += 1
     seconds = time.perf_counter() - start
     return {"iterations": it, "final_change": float(change), "seconds": seconds,
-            "nodes_per_second": grid.n_nodes / max(seconds, 1e-9),
-            "node_updates_per_second": grid.n_nodes * it / max(seconds, 1e-9)}
+            "nodes_per_second": grid.n_nodes / max(seconds, 1e-9)}
 
 
 def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLimits = CarLimits(),

@@ -12,6 +12,9 @@ from scipy import ndimage
 from pipelines.dynamics import ROBOT_RADIUS
 
 
+GEODESIC_CACHE = 8  # goals whose distance fields a map keeps (a worker visits many tasks)
+
+
 class MapError(ValueError):
     """A building that cannot be used: bad file, no free space, and the like."""
 
@@ -118,10 +121,15 @@ class OccupancyMap:
 
         Solved by fast marching (scikit-fmm) on the cell grid, with the dilated obstacles masked.
         """
-        key = ("geodesic", round(float(goal_xy[0]), 6), round(float(goal_xy[1]), 6))
-        if key not in self._cache:
-            self._cache[key] = self._fast_march(goal_xy)
-        return self._cache[key]
+        key = (round(float(goal_xy[0]), 6), round(float(goal_xy[1]), 6))
+        cache = self._cache
+        if key in cache:
+            cache[key] = cache.pop(key)  # most recently used last
+        else:
+            cache[key] = self._fast_march(goal_xy)
+            while len(cache) > GEODESIC_CACHE:
+                cache.pop(next(iter(cache)))
+        return cache[key]
 
     def _fast_march(self, goal_xy) -> np.ndarray:
         xs, ys = self.cell_centers()

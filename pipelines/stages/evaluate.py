@@ -1,0 +1,217 @@
+"""`reachnav evaluate`: every agent drives the held-out tasks; metrics, table, plots and report."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from pipelines.config import Config, ConfigError
+from pipelines.dynamics import DT
+from pipelines.stages import common
+from pipelines.stages.plan import EXPERT_VARIANT, Plan
+from pipelines.stages.units import Unit, run_units
+from pipelines.store import METRICS, Artifact, StoreError, write_json_atomic
+
+EPISODES_FILE = "episodes.json"
+REPORT = "report.md"
+
+PAPER_NAMES = {
+    "wayptnav-reachability": "WayPtNav-ReachabilityCost",
+    "wayptnav-heuristic": "WayPtNav-HeuristicsCost",
+    "wayptnav-reachability-nodstb": "WayPtNav-ReachabilityCost-NoDstb",
+    "e2e-reachability": "E2E-ReachabilityCost",
+    "e2e-heuristic": "E2E-HeuristicsCost",
+}
+
+
+def run(session, force: bool = False, replot: bool = False):
+    """Evaluate every configured agent on the test tasks; yields closing lines."""
+    plan = common.plan_for(session)
+    art = plan.evaluate
+    if replot:
+        yield redraw(session.config, art)
+        return
+    skip = common.finished("evaluate", art, force)
+    if skip:
+        yield skip
+        return
+    yield evaluate_agents(session, plan, art)
+
+
+def agent_label(agent: str) -> str:
+    """The paper's name of an agent where it has one."""
+    return PAPER_NAMES.get(agent, agent)
+
+
+def frequencies(cfg: Config) -> list[float]:
+    """The replan frequency of the table first, then the sweep's others."""
+    return list(dict.fromkeys([cfg.evaluate.replan_hz] + [float(h) for h in cfg.evaluate.sweep_hz]))
+
+
+def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
+    """Run the units (agent x frequency), then metrics, pictures and the report."""
+    cfg: Config = session.config
+    tasks = [t for t in common.require(plan.values["dstb"], "the test tasks",
+                                       "reachnav compute-values")["tasks"] if t["split"] == "test"]
+    if not tasks:
+        raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
+    units = [Unit(f"{agent}@{hz:g}Hz", _unit_args(cfg, plan, agent, hz, tasks))
+             for hz in frequencies(cfg) for agent in cfg.evaluate.agents]
+    start = time.perf_counter()
+    with art.lock():
+        report = run_units(evaluate_unit, art, units, workers=session.workers,
+                           scheduler=session.scheduler, progress=session.progress, desc="evaluate")
+        doc = _metrics(cfg, art, units)
+        write_json_atomic(art.path / METRICS, doc)
+        pictures = draw(cfg, art, doc)
+        art.write_manifest({"agents": cfg.evaluate.agents, "metrics": METRICS, "report": REPORT,
+                            "pictures": pictures, "units": {u.name: {"digest": report.results[
+                                u.name]["digest"]} for u in units}},
+                           cfg.to_dict(), {k: a.key for k, a in _upstream(plan).items()})
+    wall = time.perf_counter() - start
+    lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]
+    for agent, agg in doc["aggregate"]["agents"].items():
+        lines.append(f"  {agent:34s} success {agg['success_pct']:5.1f} %  "
+                     f"collision {agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %")
+    lines.append(f"report: {art.path / REPORT}")
+    return "\n".join(lines)
+
+
+def _upstream(plan: Plan) -> dict:
+    """The artifacts evaluation reads."""
+    out = {f"model:{h}-{e}": a for (h, e), a in plan.train.items()}
+    out.update({f"values:{v}": a for v, a in plan.values.items()})
+    return out
+
+
+def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
+    """Plain-data arguments of one (agent, frequency) unit; checks the upstream artifacts exist."""
+    kind, _, expert = agent.partition("-")
+    args = {"agent": agent, "hz": hz, "tasks": tasks, "config": cfg.to_dict(),
+            "entries": {b.name: e for (_, b), (_, e) in zip(common.buildings_of(cfg),
+                                                          common.building_entries(cfg))},
+            "base_dir": str(cfg.base_dir), "model": None, "values_dir": None}
+    if kind == "expert":
+        values = plan.values[EXPERT_VARIANT[expert]]
+        common.require(values, f"the value maps of {agent}", "reachnav compute-values")
+        args["values_dir"] = str(values.path)
+    elif kind in ("wayptnav", "e2e"):
+        model = plan.train[(kind, expert)]
+        common.require(model, f"the model {agent}", "reachnav train")
+        args["model"] = str(model.path / "model.pt")
+    else:
+        raise ConfigError(f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
+                          "e2e-<expert> or expert-<expert>")
+    return args
+
+
+def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir) -> dict:
+    """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
+    from pipelines.config import Config as ConfigCls
+    from pipelines.config import _build
+    from pipelines.simulation.episode import run_episode
+    from pipelines.simulation.tasks import Task
+
+    cfg = _build(ConfigCls, config, "", Path("<artifact config>"))
+    steps = max(1, int(round(1.0 / (hz * DT))))
+    episodes = []
+    for task in tasks:
+        building = common.load_building(entries[task["building"]], base_dir,
+                                        cfg.buildings.resolution, cfg.robot.radius)
+        planner = make_agent(cfg, agent, building, task, model, values_dir, steps)
+        result = run_episode(planner, building.map, Task.from_dict(task), replan_steps=steps,
+                             max_time_s=cfg.evaluate.episode_s, goal_radius=cfg.generate.goal_radius,
+                             limits=common.limits_of(cfg))
+        episodes.append(result.to_dict())
+    (out / EPISODES_FILE).write_text(json.dumps(episodes))
+    return {"agent": agent, "hz": hz, "episodes": len(episodes),
+            "success": sum(e["outcome"] == "success" for e in episodes)}
+
+
+def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values_dir, steps: int):
+    """The planner of an agent for one task."""
+    from pipelines.stages.generate import make_expert
+
+    kind, _, expert = agent.partition("-")
+    if kind == "expert":
+        return make_expert(cfg, expert, building, task, Path(values_dir))
+    from pipelines.evaluation.agents import ControlAgent, WaypointAgent
+    from pipelines.world.camera import renderer_for
+
+    net = load_model(model_path, kind)
+    renderer = renderer_for(building.name, building.scene, common.camera_of(cfg))
+    if kind == "e2e":
+        return ControlAgent(net, renderer, steps)
+    return WaypointAgent(net, renderer, steps, make_expert(cfg, "heuristic", building, task, None))
+
+
+_MODELS: dict = {}
+
+
+def load_model(path: str, kind: str):
+    """An exported model, loaded once per process, checked to be of the agent's kind."""
+    if path not in _MODELS:
+        from pipelines.learning.training import load_exported
+
+        try:
+            _MODELS[path] = load_exported(path)
+        except (ValueError, KeyError, RuntimeError) as err:
+            raise StoreError(f"{path}: not a reachnav model export ({err})") from None
+    net = _MODELS[path]
+    if net.config.head != kind:
+        raise StoreError(f"{path}: a {net.config.head} model, but the agent needs a {kind} model")
+    return net
+
+
+def _metrics(cfg: Config, art: Artifact, units: list[Unit]) -> dict:
+    """metrics.json: per-episode records and aggregates at the table frequency, and the sweep."""
+    from pipelines.evaluation.metrics import metrics_document
+
+    by_hz: dict = {}
+    for u in units:
+        eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
+        by_hz.setdefault(u.kwargs["hz"], {})[agent_label(u.kwargs["agent"])] = eps
+    table = by_hz[cfg.evaluate.replan_hz]
+    experts = [a for a in table if a.startswith("expert-")]
+    difficulty = None
+    if experts:
+        ref = "expert-reachability" if "expert-reachability" in table else experts[0]
+        difficulty = {e["task"]["task_id"]: e["min_obstacle_distance_m"] for e in table[ref]}
+    sweep = by_hz if len(by_hz) > 1 else None
+    meta = {"replan_hz": cfg.evaluate.replan_hz, "tasks": len(next(iter(table.values()))),
+            "difficulty_from": ref if experts else None}
+    return metrics_document(table, difficulty, sweep, meta=meta)
+
+
+def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
+    """Plots from metrics.json only, and the report that puts them together."""
+    from pipelines.evaluation.plots import (plot_success_by_difficulty, plot_success_vs_frequency,
+                                            plot_trajectories)
+    from pipelines.evaluation.report import write_report
+    from pipelines.world.pictures import occupancy_picture
+
+    out = art.path / "pictures"
+    out.mkdir(exist_ok=True)
+    pictures = {"Success by difficulty": plot_success_by_difficulty(doc, out / "difficulty.png")}
+    if doc.get("sweep"):
+        pictures["Success against replan frequency"] = plot_success_vs_frequency(
+            doc, out / "frequency.png")
+    buildings = {b.name: b for split, b in common.buildings_of(cfg) if split == "test"}
+    for name, b in buildings.items():
+        ids = sorted({e["task_id"] for e in doc["episodes"] if e["building"] == name})
+        if ids and cfg.evaluate.plot_tasks:
+            pictures[f"Trajectories in {name}"] = plot_trajectories(
+                doc, ids[:cfg.evaluate.plot_tasks], occupancy_picture(b.map), b.map.extent,
+                out / f"trajectories-{name}.png")
+    write_report(doc, art.path, pictures)
+    return [str(Path(p).relative_to(art.path)) for p in pictures.values()]
+
+
+def redraw(cfg: Config, art: Artifact) -> str:
+    """--replot: redraw the plots and the report from the saved metrics.json."""
+    path = art.path / METRICS
+    if not path.is_file():
+        raise StoreError(f"{path}: no metrics to redraw; run `reachnav evaluate` first")
+    draw(cfg, art, json.loads(path.read_text()))
+    return f"evaluate {art.key}: redrew the plots and {art.path / REPORT}"
