@@ -20,10 +20,18 @@ def building_entries(cfg: Config) -> list[tuple[str, dict]]:
 
 @functools.lru_cache(maxsize=8)
 def _load(entry_json: str, base_dir: str, resolution: float, radius: float):
+    import dataclasses
+
     from pipelines.world.buildings import load_building
 
     entry = json.loads(entry_json)
-    return load_building(entry, Path(base_dir), resolution=resolution, robot_radius=radius)
+    if "procedural" in entry:
+        entry["procedural"] = {"resolution": resolution, **(entry["procedural"] or {})}
+    building = load_building(entry, Path(base_dir))
+    if building.map.robot_radius != radius:
+        building = dataclasses.replace(building, map=dataclasses.replace(building.map,
+                                                                         robot_radius=radius))
+    return building
 
 
 def load_building(entry: dict, cfg_base: str, resolution: float, radius: float):

@@ -13,8 +13,8 @@ import trimesh  # noqa: E402
 
 from pipelines.world.camera_model import CameraSpec  # noqa: E402
 
-AMBIENT = 0.35
-HEADLIGHT_INTENSITY = 2.5
+AMBIENT = 0.5
+SUN = np.array([0.4, 0.2, 0.894]) / np.linalg.norm([0.4, 0.2, 0.894])  # world direction towards the light
 BACKGROUND = (0.2, 0.2, 0.2, 1.0)
 Z_NEAR_M, Z_FAR_M = 0.02, 200.0
 MAX_CACHED_RENDERERS = 4
@@ -38,36 +38,36 @@ def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
     return pose
 
 
-def pyrender_mesh(geometry: trimesh.Trimesh, lit: bool = True) -> pyrender.Mesh:
-    """A flat-shaded pyrender mesh keeping the trimesh colours, opaque and matte."""
-    if lit and geometry.visual.kind in ("face", "vertex"):
-        geometry = linear_colors(geometry)
-    mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
-    for primitive in mesh.primitives:
-        material = primitive.material
-        material.alphaMode = "OPAQUE"
-        material.metallicFactor = 0.0
-        material.roughnessFactor = 1.0
-    return mesh
+def shade(geometry: trimesh.Trimesh) -> trimesh.Trimesh:
+    """A copy with face/vertex colours scaled by a fixed sun: ambient plus wrapped (half-) Lambert.
 
-
-def linear_colors(geometry: trimesh.Trimesh) -> trimesh.Trimesh:
-    """A copy with sRGB face/vertex colours made linear.
-
-    pyrender's lit shader treats colour attributes as linear and gamma-encodes its output, which
-    would wash colours out; with linear inputs a surface lit at full strength shows its own colour.
+    Baked once, so frames render unlit (several times faster than pyrender's PBR shader on a CPU)
+    and a surface keeps its shade from every pose; faces of different orientation differ.
     """
     out = geometry.copy()
-    kind = "face_colors" if geometry.visual.kind == "face" else "vertex_colors"
-    rgba = np.array(getattr(geometry.visual, kind), dtype=float) / 255.0
-    rgba[:, :3] = rgba[:, :3] ** 2.2
-    setattr(out.visual, kind, np.round(rgba * 255.0).astype(np.uint8))
+    kind = geometry.visual.kind
+    normals = geometry.face_normals if kind == "face" else geometry.vertex_normals
+    factor = AMBIENT + (1.0 - AMBIENT) * (0.5 + 0.5 * normals @ SUN)
+    attr = "face_colors" if kind == "face" else "vertex_colors"
+    rgba = np.array(getattr(geometry.visual, attr), dtype=float)
+    rgba[:, :3] *= factor[:, None]
+    setattr(out.visual, attr, np.clip(np.round(rgba), 0, 255).astype(np.uint8))
     return out
 
 
+def pyrender_mesh(geometry: trimesh.Trimesh, lit: bool = True) -> pyrender.Mesh:
+    """A flat-faced pyrender mesh with the trimesh colours, shaded by the sun if `lit`, opaque."""
+    if lit and geometry.visual.kind in ("face", "vertex"):
+        geometry = shade(geometry)
+    mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
+    for primitive in mesh.primitives:
+        primitive.material.alphaMode = "OPAQUE"
+    return mesh
+
+
 def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
-    """The trimesh scene's geometries, at their graph transforms, under an ambient light."""
-    out = pyrender.Scene(ambient_light=np.full(3, AMBIENT), bg_color=np.array(BACKGROUND))
+    """The trimesh scene's geometries at their graph transforms."""
+    out = pyrender.Scene(ambient_light=np.ones(3), bg_color=np.array(BACKGROUND))
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]
         geometry = scene.geometry[geom_name]
@@ -79,8 +79,9 @@ def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
 class Renderer:
     """Renders the robot's view; the pyrender scene and GL context are built once, per frame only the pose moves.
 
-    With `depth=True`, `render` returns `(rgb, depth)`. `lit=False` renders the
-    surface colours unshaded (exact scene colours, for checks and segmentation-like images).
+    Frames render unlit (pyrender's FLAT mode) with the lighting baked into the colours: ambient
+    plus a fixed sun, see `shade`. `lit=False` skips the shading and shows the exact scene colours
+    (for checks and segmentation-like images). With `depth=True`, `render` returns `(rgb, depth)`.
     """
 
     _live = 0  # open renderers in this process: they share one EGL display
@@ -88,15 +89,12 @@ class Renderer:
     def __init__(self, scene: trimesh.Scene, spec: CameraSpec = CameraSpec(), depth: bool = False, lit: bool = True):
         self.spec = spec
         self.depth = depth
-        self._flags = pyrender.RenderFlags.NONE if lit else pyrender.RenderFlags.FLAT
+        self._flags = pyrender.RenderFlags.FLAT
         self._scene = pyrender_scene(scene, lit)
         camera = pyrender.PerspectiveCamera(
             yfov=np.radians(spec.fov_deg), aspectRatio=spec.width / spec.height, znear=Z_NEAR_M, zfar=Z_FAR_M
         )
         self._camera = self._scene.add(camera, pose=camera_pose(spec, 0.0, 0.0, 0.0))
-        # A headlight: child of the camera node, so moving the camera moves it too.
-        light = pyrender.Node(light=pyrender.DirectionalLight(color=np.ones(3), intensity=HEADLIGHT_INTENSITY))
-        self._scene.add_node(light, parent_node=self._camera)
         self._all_meshes = {node: 255 for node in self._scene.mesh_nodes}
         self._gl = pyrender.OffscreenRenderer(spec.width, spec.height)
         Renderer._live += 1

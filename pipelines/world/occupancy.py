@@ -33,7 +33,7 @@ class OccupancyMap:
     robot_radius: float = ROBOT_RADIUS
     unknown: np.ndarray | None = None
     name: str = "building"
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         if self.occupied.ndim != 2 or self.occupied.dtype != bool:

@@ -16,8 +16,9 @@ FLOOR_TILE_M = 1.0
 TILE_CONTRAST = 0.07  # floor tiles alternate +-7 % brightness: a texture cue for distance and motion
 
 # HSV ranges (hue is always uniform): floors mid-dark and muted, walls light and pale, furniture saturated.
-FLOOR_SV = ((0.25, 0.55), (0.40, 0.62))
-WALL_SV = ((0.05, 0.25), (0.80, 0.95))
+# Value ranges keep every wall brighter than every floor even after the camera's shading (0.69-0.97).
+FLOOR_SV = ((0.25, 0.55), (0.30, 0.55))
+WALL_SV = ((0.05, 0.25), (0.85, 0.97))
 FURNITURE_SV = ((0.50, 0.85), (0.35, 0.80))
 
 

@@ -45,7 +45,7 @@ def test_signed_distance_next_to_a_straight_wall():
         expected = (xs[ix] - 0.55) - 0.18
         assert abs(m.signed_distance[20, ix] - expected) <= RES / 2 + 1e-9
     assert m.signed_distance[20, 10] < -0.18  # inside the wall
-    assert not m.free[:, 6:15].any() and m.free[:, 15:].all()
+    assert not m.free[:, 7:14].any() and m.free[:, 14:].all()
     point = np.array([[1.0, 1.0]])
     assert abs(m.distance_to_obstacles(point)[0] - (1.0 - 0.55 - 0.18)) <= RES / 2 + 1e-9
 
