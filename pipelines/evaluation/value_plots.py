@@ -20,7 +20,10 @@ def value_slices(occ, ttr, ttc, task: dict, png: Path, v: float = 0.3) -> Path:
         gx, gy = np.meshgrid(xs, ys, indexing="xy")
         states = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, v), np.full(gx.size, phi)])
         vals = vf.interpolate(states).reshape(gx.shape)
-        vals = np.ma.masked_where(~occ.is_free(states[:, :2]).reshape(gx.shape), vals)
+        hidden = ~occ.is_free(states[:, :2]).reshape(gx.shape)
+        if vf is ttr:
+            hidden |= vals >= 0.999 * vf.cap  # unreachable: left blank so the scale shows the rest
+        vals = np.ma.masked_where(hidden, vals)
         ax.imshow(occ.blocked, origin="lower", extent=occ.extent, cmap="Greys", alpha=0.6)
         im = ax.pcolormesh(gx, gy, vals, shading="nearest", cmap="viridis")
         fig.colorbar(im, ax=ax, label=title)

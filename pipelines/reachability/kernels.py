@@ -39,27 +39,28 @@ def clearance_at(clear, lo, step, px, py):
 
 
 @numba.njit(cache=True, inline="always")
-def _one_sided(field_c, field_p, field_m, has_p, has_m, h):
-    """Average of the available one-sided differences."""
-    g, n = 0.0, 0
-    if has_p:
-        g += field_p - field_c
-        n += 1
-    if has_m:
-        g += field_c - field_m
-        n += 1
-    return g / (n * h) if n > 0 else 0.0
+def _difference(c, p, m, has_c, has_p, has_m, h):
+    """Central difference when both neighbours are usable, else one-sided; 0 if neither works."""
+    if has_p and has_m:
+        return (p - m) / (2.0 * h)
+    if has_p and has_c:
+        return (p - c) / h
+    if has_m and has_c:
+        return (c - m) / h
+    return 0.0
 
 
 @numba.njit(cache=True)
-def _value_gradient_xy(values, free, ix, iy, iv, ip, step):
-    """xy gradient of V at a node from its free neighbours only."""
+def _value_gradient_xy(values, free, ix, iy, iv, ip, step, unknown):
+    """xy gradient of V at a node from free neighbours whose value is below `unknown`."""
     nx, ny = free.shape
     c = values[ix, iy, iv, ip]
-    hp, hm = ix + 1 < nx and free[ix + 1, iy], ix > 0 and free[ix - 1, iy]
-    gx = _one_sided(c, values[min(ix + 1, nx - 1), iy, iv, ip], values[max(ix - 1, 0), iy, iv, ip], hp, hm, step[0])
-    hp, hm = iy + 1 < ny and free[ix, iy + 1], iy > 0 and free[ix, iy - 1]
-    gy = _one_sided(c, values[ix, min(iy + 1, ny - 1), iv, ip], values[ix, max(iy - 1, 0), iv, ip], hp, hm, step[1])
+    xp, xm, yp, ym = min(ix + 1, nx - 1), max(ix - 1, 0), min(iy + 1, ny - 1), max(iy - 1, 0)
+    vxp, vxm, vyp, vym = values[xp, iy, iv, ip], values[xm, iy, iv, ip], values[ix, yp, iv, ip], values[ix, ym, iv, ip]
+    gx = _difference(c, vxp, vxm, c < unknown, ix + 1 < nx and free[xp, iy] and vxp < unknown,
+                     ix > 0 and free[xm, iy] and vxm < unknown, step[0])
+    gy = _difference(c, vyp, vym, c < unknown, iy + 1 < ny and free[ix, yp] and vyp < unknown,
+                     iy > 0 and free[ix, ym] and vym < unknown, step[1])
     return gx, gy
 
 
@@ -91,15 +92,22 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
 
 
 @numba.njit(cache=True)
-def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc):
-    """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC)."""
-    gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step)
+def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp, cap, ttc):
+    """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC).
+
+    TTR ignores unreached (cap) neighbours and, without a gradient, opposes the motion; TTC
+    without a gradient pushes toward the nearest obstacle.
+    """
+    gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step, np.inf if ttc else cap)
     if ttc:
         gx, gy = -gx, -gy
     g = np.hypot(gx, gy)
-    if g <= 1e-9 and ttc:  # flat value: push toward the nearest obstacle
-        gx, gy = _clearance_gradient(clear, ix, iy, step)
-        gx, gy = -gx, -gy
+    if g <= 1e-9:
+        if ttc:
+            gx, gy = _clearance_gradient(clear, ix, iy, step)
+            gx, gy = -gx, -gy
+        else:
+            gx, gy = -cosp[ip], -sinp[ip]
         g = np.hypot(gx, gy)
     if g <= 1e-9:
         return 0.0, 0.0
@@ -181,7 +189,7 @@ def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, i
     vel = tab[iv, T_VEL]
     ux, uy = 0.0, 0.0
     if par[D_XY] > 0.0:
-        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, ttc)
+        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp, cap, ttc)
     px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
     py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
     if not ttc and par[GOAL_R] >= 0.0:
@@ -231,7 +239,9 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
-                    new = update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab)
+                    # both value functions are iterated down from the cap: keep the sequence monotone
+                    new = min(old, update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp,
+                                               ix, iy, iv, ip, slab))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:

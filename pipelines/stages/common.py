@@ -26,7 +26,8 @@ def _load(entry_json: str, base_dir: str, resolution: float, radius: float):
 
     entry = json.loads(entry_json)
     if "procedural" in entry:
-        entry["procedural"] = {"resolution": resolution, **(entry["procedural"] or {})}
+        entry["procedural"] = {"resolution": resolution, "robot_radius": radius,
+                               **(entry["procedural"] or {})}
     building = load_building(entry, Path(base_dir))
     if building.map.robot_radius != radius:
         building = dataclasses.replace(building, map=dataclasses.replace(building.map,

@@ -127,7 +127,7 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     dist = common.Disturbance.none() if variant == "nodstb" else common.Disturbance(
         rcfg.disturbance_xy, rcfg.disturbance_phi)
     grid = value_grid(building.map, vcfg, None if task is None else task)
-    xy = grid.xy_nodes()
+    xy = np.stack(grid.xy_nodes(), axis=-1)
     free = building.map.is_free(xy)
     clearance = building.map.distance_to_obstacles(xy)
     if task is None:

@@ -199,7 +199,8 @@ def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
             doc, out / "frequency.png")
     buildings = {b.name: b for split, b in common.buildings_of(cfg) if split == "test"}
     for name, b in buildings.items():
-        ids = sorted({e["task_id"] for e in doc["episodes"] if e["building"] == name})
+        ids = sorted({e["task_id"] for eps in doc["episodes"].values() for e in eps
+                      if e["building"] == name})
         if ids and cfg.evaluate.plot_tasks:
             pictures[f"Trajectories in {name}"] = plot_trajectories(
                 doc, ids[:cfg.evaluate.plot_tasks], occupancy_picture(b.map), b.map.extent,

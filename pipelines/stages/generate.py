@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections import Counter
@@ -126,8 +127,22 @@ def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path
         ttr = read_value_map(values_dir / "units" / f"ttr-{task['task_id']}" / "values.zarr")
         ttc = read_value_map(values_dir / "units" / f"ttc-{building.name}" / "values.zarr")
         cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=cfg.values.cap)
-    return Expert(cost, limits=common.limits_of(cfg), horizon_s=cfg.generate.horizon_s, dt=DT,
-                  camera=common.camera_of(cfg))
+    grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
+                                    cfg.generate.horizon_s)
+    return Expert(cost, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
+                  dt=DT, library=library)
+
+
+@functools.lru_cache(maxsize=4)
+def _planner_tables(camera, limits, horizon_s: float):
+    """The waypoint grid and its spline library, built once per process and shared by experts."""
+    from pipelines.planning.expert import DEFAULT_COST_STRIDE
+    from pipelines.planning.splines import SplineLibrary
+    from pipelines.planning.waypoints import WaypointGrid
+
+    grid = WaypointGrid.image_plane(camera)
+    n_steps = int(round(horizon_s / DT))
+    return grid, SplineLibrary(grid.points, limits, horizon_s, n_steps, DEFAULT_COST_STRIDE, 0.02)
 
 
 def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):

@@ -4,20 +4,22 @@ from __future__ import annotations
 
 import os
 from collections import OrderedDict
+from typing import Self
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import numpy as np  # noqa: E402
-import pyrender  # noqa: E402
-import trimesh  # noqa: E402
+import numpy as np
+import pyrender
+import trimesh
 
-from pipelines.world.camera_model import CameraSpec  # noqa: E402
+from pipelines.world.camera_model import CameraSpec
 
 AMBIENT = 0.5
-SUN = np.array([0.4, 0.2, 0.894]) / np.linalg.norm([0.4, 0.2, 0.894])  # world direction towards the light
+SUN = np.array([0.3, 0.15, 0.94]) / np.linalg.norm([0.3, 0.15, 0.94])  # world direction towards the light
 BACKGROUND = (0.2, 0.2, 0.2, 1.0)
 Z_NEAR_M, Z_FAR_M = 0.02, 200.0
 MAX_CACHED_RENDERERS = 4
+DEFAULT_SPEC = CameraSpec()
 
 
 def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
@@ -38,16 +40,19 @@ def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
     return pose
 
 
-def shade(geometry: trimesh.Trimesh) -> trimesh.Trimesh:
+def shade(geometry: trimesh.Trimesh, rotation: np.ndarray | None = None) -> trimesh.Trimesh:
     """A copy with face/vertex colours scaled by a fixed sun: ambient plus wrapped (half-) Lambert.
 
     Baked once, so frames render unlit (several times faster than pyrender's PBR shader on a CPU)
     and a surface keeps its shade from every pose; faces of different orientation differ.
+    `rotation` takes the geometry's normals to the world frame. Factors: tops ~0.99, vertical
+    faces 0.67-0.83 by orientation, so any scene wall (value >= 0.85) stays brighter than any floor.
     """
     out = geometry.copy()
     kind = geometry.visual.kind
     normals = geometry.face_normals if kind == "face" else geometry.vertex_normals
-    factor = AMBIENT + (1.0 - AMBIENT) * (0.5 + 0.5 * normals @ SUN)
+    sun = SUN if rotation is None else rotation.T @ SUN
+    factor = AMBIENT + (1.0 - AMBIENT) * (0.5 + 0.5 * normals @ sun)
     attr = "face_colors" if kind == "face" else "vertex_colors"
     rgba = np.array(getattr(geometry.visual, attr), dtype=float)
     rgba[:, :3] *= factor[:, None]
@@ -55,10 +60,10 @@ def shade(geometry: trimesh.Trimesh) -> trimesh.Trimesh:
     return out
 
 
-def pyrender_mesh(geometry: trimesh.Trimesh, lit: bool = True) -> pyrender.Mesh:
+def pyrender_mesh(geometry: trimesh.Trimesh, transform: np.ndarray, lit: bool = True) -> pyrender.Mesh:
     """A flat-faced pyrender mesh with the trimesh colours, shaded by the sun if `lit`, opaque."""
     if lit and geometry.visual.kind in ("face", "vertex"):
-        geometry = shade(geometry)
+        geometry = shade(geometry, transform[:3, :3])
     mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
     for primitive in mesh.primitives:
         primitive.material.alphaMode = "OPAQUE"
@@ -72,7 +77,7 @@ def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
         transform, geom_name = scene.graph[node]
         geometry = scene.geometry[geom_name]
         if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
-            out.add(pyrender_mesh(geometry, lit), pose=transform)
+            out.add(pyrender_mesh(geometry, transform, lit), pose=transform)
     return out
 
 
@@ -86,10 +91,9 @@ class Renderer:
 
     _live = 0  # open renderers in this process: they share one EGL display
 
-    def __init__(self, scene: trimesh.Scene, spec: CameraSpec = CameraSpec(), depth: bool = False, lit: bool = True):
+    def __init__(self, scene: trimesh.Scene, spec: CameraSpec = DEFAULT_SPEC, depth: bool = False, lit: bool = True):
         self.spec = spec
         self.depth = depth
-        self._flags = pyrender.RenderFlags.FLAT
         self._scene = pyrender_scene(scene, lit)
         camera = pyrender.PerspectiveCamera(
             yfov=np.radians(spec.fov_deg), aspectRatio=spec.width / spec.height, znear=Z_NEAR_M, zfar=Z_FAR_M
@@ -107,7 +111,7 @@ class Renderer:
 
     def render(self, x: float, y: float, phi: float):
         """The view of a robot at (x, y) with heading phi: uint8 (H, W, 3), or (rgb, depth) if depth=True."""
-        color, _ = self._render(x, y, phi, self._flags)
+        color, _ = self._render(x, y, phi, pyrender.RenderFlags.FLAT)
         rgb = np.ascontiguousarray(color[..., :3])
         return (rgb, self.render_depth(x, y, phi)) if self.depth else rgb
 
@@ -129,7 +133,7 @@ class Renderer:
             self._gl.delete()
         self._gl = None
 
-    def __enter__(self) -> Renderer:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -158,7 +162,7 @@ def _delete_keeping_display(gl: pyrender.OffscreenRenderer) -> None:
 _RENDERERS: OrderedDict = OrderedDict()
 
 
-def renderer_for(scene_key, scene_factory, spec: CameraSpec = CameraSpec(), **kwargs) -> Renderer:
+def renderer_for(scene_key, scene_factory, spec: CameraSpec = DEFAULT_SPEC, **kwargs) -> Renderer:
     """The process's renderer for a scene, built by `scene_factory()` on first use and reused after.
 
     Keyed by process id too, so a forked worker builds its own GL context; the least recently

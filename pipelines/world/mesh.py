@@ -71,9 +71,11 @@ def _triangles(scene: trimesh.Scene, path: Path) -> np.ndarray:
 
 def rasterise(triangles: np.ndarray, resolution: float, band) -> tuple[np.ndarray, np.ndarray, tuple]:
     """Occupied and unknown grids and the grid origin for z-up triangles with the floor at 0."""
-    lo_xy = triangles[..., :2].reshape(-1, 2).min(axis=0) - PAD * resolution
-    hi_xy = triangles[..., :2].reshape(-1, 2).max(axis=0) + PAD * resolution
-    nx, ny = np.ceil((hi_xy - lo_xy) / resolution).astype(int)
+    xy = triangles[..., :2].reshape(-1, 2) / resolution
+    # snap to the global lattice of cells, so float noise in vertices cannot move the grid
+    lo_cell = np.floor(xy.min(axis=0) + 1e-6).astype(int) - PAD
+    nx, ny = np.ceil(xy.max(axis=0) - 1e-6).astype(int) + PAD - lo_cell
+    lo_xy = lo_cell * resolution
     occupied = np.zeros((ny, nx), bool)
     cover = np.zeros((ny, nx), bool)
     _mark_triangles(triangles, float(band[0]), float(band[1]), lo_xy[0], lo_xy[1], resolution, occupied)

@@ -10,19 +10,20 @@ K = 5
 
 
 def synthetic_columns(n: int, seed: int, first_episode: int = 0, controls: bool = True) -> dict:
-    """n samples in episodes of 10: image with a vertical bar at column c; labels from c and goal."""
+    """n samples in episodes of 10: a vertical bar at column c, its red level rising with c; labels from c, goal."""
     rng = np.random.default_rng(seed)
     col = rng.integers(2, SIZE - 2, n)
     u = (col - (SIZE - 1) / 2) / ((SIZE - 1) / 2)  # bar position in [-1, 1]
     image = np.full((n, SIZE, SIZE, 3), 30, np.uint8)
     for i, c in enumerate(col):
-        image[i, :, c - 1 : c + 2] = (220, 200, 180)
+        image[i, :, c - 2 : c + 3] = (130 + 120 * u[i], 200, 90)
+        image[i, :, :, 0] = image[i, :, :, 0] // 2 + int(60 + 60 * u[i])
     goal = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
     cols = {
         "image": image,
         "speed": rng.uniform(0, 0.6, (n, 2)).astype(np.float32),
         "goal": goal,
-        "waypoint": np.stack([0.5 * goal[:, 0] + 1.0, 0.8 * u, 1.2 * u + 0.3 * goal[:, 1]], 1).astype(np.float32),
+        "waypoint": np.stack([1.0 + 0.5 * u + 0.3 * goal[:, 0], 0.8 * u, 1.2 * u + 0.3 * goal[:, 1]], 1).astype(np.float32),
         "state": rng.normal(size=(n, 4)).astype(np.float32),
         "episode": (first_episode + np.arange(n) // 10).astype(np.int64),
         "step": (np.arange(n) % 10).astype(np.int32),

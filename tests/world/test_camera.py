@@ -111,7 +111,7 @@ def test_facing_a_wall_shows_wall_above_and_floor_below_the_analytic_row(room, p
     # Lighting scales the surface colour without washing it out: hue and saturation survive.
     wall = image[: int(row) - 2].reshape(-1, 3).mean(axis=0)
     np.testing.assert_allclose(wall / wall[0], [1.0, 0.2, 0.2], atol=0.03)
-    assert 0.7 * 200 < wall[0] <= 200
+    assert 0.6 * 200 < wall[0] <= 200
 
 
 def test_render_moves_only_the_camera(room):
@@ -178,3 +178,17 @@ def test_closing_one_renderer_leaves_the_others_working(room):
     b.close()
     with Renderer(scene, SPEC) as c:
         np.testing.assert_array_equal(c.render(2.0, 7.0, 0.0), expected)
+
+
+def test_shading_keeps_every_wall_brighter_than_every_floor(room):
+    from pipelines.world.camera import shade
+
+    for seed in range(5):
+        scene = extrude(room, seed=seed)
+        wall = shade(scene.geometry["walls"]).visual.face_colors[:, :3].max(axis=1)
+        floor = shade(scene.geometry["floor"]).visual.face_colors[:, :3].max(axis=1)
+        assert wall.min() > floor.max()
+        normals = scene.geometry["walls"].face_normals
+        raw = scene.geometry["walls"].visual.face_colors[:, :3].astype(float)
+        ratio = wall / raw.max(axis=1)
+        assert np.all(ratio[normals[:, 2] > 0.9] > ratio[np.abs(normals[:, 2]) < 0.1].max())  # tops brightest

@@ -8,7 +8,13 @@ from pipelines.world.camera import Renderer
 from pipelines.world.camera_model import CameraSpec
 from pipelines.world.occupancy import OccupancyMap
 from pipelines.world.pictures import (
-    DILATION_RGB, UNKNOWN_RGB, building_overview, camera_strip, default_poses, occupancy_picture, save_png,
+    DILATION_RGB,
+    UNKNOWN_RGB,
+    building_overview,
+    camera_strip,
+    default_poses,
+    occupancy_picture,
+    save_png,
 )
 from pipelines.world.scene import extrude
 

@@ -1,8 +1,9 @@
-"""Hand-built value maps (anything with .values and .grid.lo/.spacing) for the planner tests."""
+"""Fixtures for the planner tests: hand-built value maps (anything with .values, .grid.lo/.spacing)."""
 
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 N_PHI = 30
 
@@ -24,3 +25,15 @@ def box_distance(x, y, box):
     dy = np.maximum(np.maximum(box[2] - y, y - box[3]), 0.0)
     return np.hypot(dx, dy)
 
+
+
+@pytest.fixture
+def make_value_map():
+    """value_map(fn, nx, ny, res=0.1, x0=0, y0=0): values fn(x, y, v, phi) at the grid nodes."""
+    return value_map
+
+
+@pytest.fixture
+def distance_to_box():
+    """box_distance(x, y, (x0, x1, y0, y1))."""
+    return box_distance
