@@ -13,8 +13,9 @@ import numba
 import numpy as np
 from scipy import ndimage
 
-from pipelines.planning import Expert, ReachabilityCost
+from pipelines.planning import Expert, HeuristicCost, ReachabilityCost
 from pipelines.planning.splines import build_candidates
+from pipelines.world.occupancy import OccupancyMap
 
 SHAPE = (120, 100, 9, 30)  # x, y at 0.1 m, v at 0.1 m/s over [-0.1, 0.7], 30 headings
 GRID = SimpleNamespace(lo=np.array([0.0, 0.0, -0.1, -np.pi]),
@@ -41,6 +42,17 @@ def structured_maps(rng, goal=(9.0, 5.0)):
     clear = np.min(np.hypot(xx[..., None] - centres[:, 0], yy[..., None] - centres[:, 1]), axis=2) - 0.5
     ttc = np.clip(clear / 0.1, 0, 100)[:, :, None, None] * np.ones(SHAPE)
     return ttr.astype(np.float32), ttc.astype(np.float32)
+
+
+def building(rng, res=0.05) -> OccupancyMap:
+    """A 12 m x 10 m room with a border wall and a dozen random box obstacles."""
+    ny, nx = int(10 / res), int(12 / res)
+    occ = np.zeros((ny, nx), bool)
+    occ[[0, -1], :] = occ[:, [0, -1]] = True
+    for x0, y0 in rng.uniform([1, 1], [11, 9], size=(12, 2)):
+        if np.hypot(x0 - 6, y0 - 5) > 1.5 and np.hypot(x0 - 9, y0 - 5) > 1.0:
+            occ[int(y0 / res):int((y0 + 0.6) / res), int(x0 / res):int((x0 + 0.4) / res)] = True
+    return OccupancyMap(occ, res)
 
 
 def time_replan(expert, state, goal, repeats=30) -> tuple[float, float]:
@@ -101,9 +113,16 @@ def main():
                 t_min, t_med = time_replan(expert, state, goal)
                 print(f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
                       f"replan min {t_min:.1f} ms, median {t_med:.1f} ms")
+    heuristic = HeuristicCost(building(rng), goal)
+    for stride in (1, 4):
+        expert = Expert(heuristic, cost_stride=stride)
+        state = np.array([6.0, 5.0, 0.0, 0.3])
+        t_min, t_med = time_replan(expert, state, goal)
+        print(f"HeuristicCost (240 x 200 map), stride {stride}, v0 0.0: replan min {t_min:.1f} ms, "
+              f"median {t_med:.1f} ms")
+    expert = Expert(ReachabilityCost(ttr, ttc))
     t0 = time.perf_counter()
-    build_candidates(0.0, Expert(ReachabilityCost(ttr, ttc)).grid.points,
-                     Expert(ReachabilityCost(ttr, ttc)).limits, 6.0, 120, 4)
+    build_candidates(0.0, expert.grid.points, expert.limits, 6.0, 120, 4)
     print(f"building one speed bin's candidate set (21,483 splines, one thread): "
           f"{1e3 * (time.perf_counter() - t0):.0f} ms")
     print("cost-stride study, random smooth maps:")

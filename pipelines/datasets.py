@@ -5,7 +5,6 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import zarr
@@ -68,7 +67,9 @@ def _check_columns(columns: dict[str, np.ndarray]) -> int:
         for size, want in zip(arr.shape[1:], feat.shape):
             if isinstance(want, str):
                 if symbols.setdefault(want, size) != size:
-                    raise DatasetError(f"feature '{name}': {want}={size} but {want}={symbols[want]} elsewhere")
+                    raise DatasetError(
+                        f"feature '{name}': {want}={size} but {want}={symbols[want]} elsewhere"
+                    )
             elif size != want:
                 raise DatasetError(f"feature '{name}': shape {arr.shape}, expected {expected}")
         if n is not None and arr.shape[0] != n:
@@ -226,7 +227,11 @@ def _moments(arr: np.ndarray) -> dict:
 def _image_moments(block: np.ndarray) -> dict:
     """Exact integer per-channel pixel count, sum and sum of squares."""
     px = np.asarray(block).reshape(-1, 3).astype(np.int64)
-    return {"count": int(px.shape[0]), "sum": px.sum(0).tolist(), "sumsq": (px * px).sum(0).tolist()}
+    return {
+        "count": int(px.shape[0]),
+        "sum": px.sum(0).tolist(),
+        "sumsq": (px * px).sum(0).tolist(),
+    }
 
 
 def _add(a: dict, b: dict) -> dict:
@@ -262,7 +267,9 @@ def merge_stats(parts: list[dict]) -> dict:
     names = set(parts[0])
     for p in parts[1:]:
         if set(p) != names:
-            raise DatasetError(f"cannot merge statistics of features {sorted(names)} and {sorted(p)}")
+            raise DatasetError(
+                f"cannot merge statistics of features {sorted(names)} and {sorted(p)}"
+            )
     out = {}
     for name in names:
         total = parts[0][name]

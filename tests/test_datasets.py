@@ -43,7 +43,9 @@ def test_features_match_the_layout():
 def test_roundtrip_random_access_and_chunks(tmp_path):
     cols = columns()
     summary = write_shard(tmp_path / "s.zarr", cols, {"buildings": ["area1"]})
-    assert summary["samples"] == 50 and summary["episodes"] == [3, 12] and summary["n_episodes"] == 10
+    assert (
+        summary["samples"] == 50 and summary["episodes"] == [3, 12] and summary["n_episodes"] == 10
+    )
     reader = open_shard(tmp_path / "s.zarr")
     assert len(reader) == 50 and reader.attrs["buildings"] == ["area1"]
     assert reader.attrs["units"]["goal"] == FEATURES["goal"].units
@@ -65,7 +67,9 @@ def test_reader_reads_only_the_needed_image_chunk(tmp_path):
     write_shard(tmp_path / "s.zarr", cols, {})
     chunk_files = sorted((tmp_path / "s.zarr" / "image" / "c").iterdir(), key=lambda p: int(p.name))
     assert len(chunk_files) == 50  # one chunk per image
-    shutil.rmtree(chunk_files[7])  # a missing chunk reads as the fill value; the others are unaffected
+    shutil.rmtree(
+        chunk_files[7]
+    )  # a missing chunk reads as the fill value; the others are unaffected
     reader = open_shard(tmp_path / "s.zarr")
     np.testing.assert_array_equal(reader[6]["image"], cols["image"][6])
     assert not reader[7]["image"].any()
@@ -110,15 +114,21 @@ def test_stats_match_numpy_and_merge_exactly(tmp_path):
     whole = normalization_stats(both)
     merged = merge_stats([normalization_stats(a), normalization_stats(b)])
     assert set(whole) == {"image", "speed", "goal", "waypoint", "controls", "state"}
-    np.testing.assert_allclose(whole["controls"]["mean"], both["controls"].astype(np.float64).mean(0), rtol=1e-12)
-    np.testing.assert_allclose(whole["goal"]["std"], both["goal"].astype(np.float64).std(0), rtol=1e-9)
+    np.testing.assert_allclose(
+        whole["controls"]["mean"], both["controls"].astype(np.float64).mean(0), rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        whole["goal"]["std"], both["goal"].astype(np.float64).std(0), rtol=1e-9
+    )
     px = both["image"].reshape(-1, 3) / 255.0
     np.testing.assert_allclose(whole["image"]["mean"], px.mean(0), rtol=1e-12)
     np.testing.assert_allclose(whole["image"]["std"], px.std(0), rtol=1e-9)
     assert merged["image"]["sum"] == whole["image"]["sum"]  # integer pixel sums: exact
     for name in whole:
         assert merged[name]["count"] == whole[name]["count"]
-        np.testing.assert_allclose(merged[name]["mean"], whole[name]["mean"], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(
+            merged[name]["mean"], whole[name]["mean"], rtol=1e-12, atol=1e-15
+        )
         np.testing.assert_allclose(merged[name]["std"], whole[name]["std"], rtol=1e-9)
     write_shard(tmp_path / "s.zarr", a, {})
     on_disk = shard_stats(tmp_path / "s.zarr")

@@ -49,7 +49,9 @@ def augment(images: torch.Tensor, spec: AugmentSpec, gen: torch.Generator) -> to
     n, dev, p = images.shape[0], images.device, spec.prob
     m = _mask(n, p, gen, dev)
     x = m * gaussian_blur(images, _uniform(n, 0.3, spec.blur_sigma, gen, dev)) + (1 - m) * images
-    noise = torch.randn(x.shape, generator=gen).to(dev) * _uniform(n, 0, spec.noise_std, gen, dev).view(n, 1, 1, 1)
+    noise = torch.randn(x.shape, generator=gen).to(dev) * _uniform(
+        n, 0, spec.noise_std, gen, dev
+    ).view(n, 1, 1, 1)
     x = x + _mask(n, p, gen, dev) * noise
     gain = _uniform(3 * n, 1 - spec.colour, 1 + spec.colour, gen, dev).view(n, 3, 1, 1)
     m = _mask(n, p, gen, dev)

@@ -21,7 +21,7 @@ def split_by_episode(episodes, val_fraction: float, seed: int) -> dict:
         raise ValueError(f"val_fraction {val_fraction}: expected 0 < val_fraction < 1")
     if ids.size < 2:
         raise DatasetError(f"{ids.size} episode(s): a train/validation split needs at least 2")
-    n_val = min(max(1, int(round(val_fraction * ids.size))), ids.size - 1)
+    n_val = min(max(1, round(val_fraction * ids.size)), ids.size - 1)
     perm = np.random.default_rng(seed).permutation(ids)
     return {
         "by": "episode",
@@ -39,11 +39,18 @@ def split_by_building(shard_buildings: dict[str, list[str]], val_buildings) -> d
     for path, names in shard_buildings.items():
         inside = set(names) & val
         if inside and inside != set(names):
-            raise DatasetError(f"shard {path} mixes validation buildings {sorted(inside)} with others {names}")
+            raise DatasetError(
+                f"shard {path} mixes validation buildings {sorted(inside)} with others {names}"
+            )
         (val_shards if inside else train_shards).append(str(path))
     if not train_shards or not val_shards:
         raise DatasetError(f"split by buildings {sorted(val)} leaves an empty side")
-    return {"by": "building", "val_buildings": sorted(val), "train_shards": train_shards, "val_shards": val_shards}
+    return {
+        "by": "building",
+        "val_buildings": sorted(val),
+        "train_shards": train_shards,
+        "val_shards": val_shards,
+    }
 
 
 def shard_episodes(paths) -> np.ndarray:
@@ -75,10 +82,14 @@ class ShardDataset(Dataset):
             shapes.add((reader.shape("image"), reader.shape(self.target)))
             local = np.arange(len(reader))
             if episodes is not None:
-                local = local[np.isin(reader.column("episode"), np.asarray(list(episodes), np.int64))]
+                local = local[
+                    np.isin(reader.column("episode"), np.asarray(list(episodes), np.int64))
+                ]
             index.append(np.stack([np.full(local.size, s), local], 1))
         if len(shapes) > 1:
-            raise DatasetError(f"shards disagree on (image, {self.target}) shapes: {sorted(shapes)}")
+            raise DatasetError(
+                f"shards disagree on (image, {self.target}) shapes: {sorted(shapes)}"
+            )
         self.image_shape, self.target_shape = shapes.pop()
         self.index = np.concatenate(index).astype(np.int64)
         self._readers: dict = {}

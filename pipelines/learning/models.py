@@ -63,7 +63,9 @@ class ModelConfig:
 def conv_bn(cin: int, cout: int, k: int, stride: int) -> nn.Sequential:
     """Conv, batch norm, ReLU."""
     return nn.Sequential(
-        nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)
+        nn.Conv2d(cin, cout, k, stride, k // 2, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
     )
 
 
@@ -73,7 +75,12 @@ class SmallBackbone(nn.Sequential):
     out_channels = 128
 
     def __init__(self):
-        super().__init__(conv_bn(3, 32, 5, 2), conv_bn(32, 64, 3, 2), conv_bn(64, 128, 3, 2), conv_bn(128, 128, 3, 2))
+        super().__init__(
+            conv_bn(3, 32, 5, 2),
+            conv_bn(32, 64, 3, 2),
+            conv_bn(64, 128, 3, 2),
+            conv_bn(128, 128, 3, 2),
+        )
 
 
 class Bottleneck(nn.Module):
@@ -93,7 +100,9 @@ class Bottleneck(nn.Module):
         self.relu = nn.ReLU(inplace=True)
         self.downsample = None
         if stride != 1 or cin != cout:
-            self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+            self.downsample = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout)
+            )
 
     def forward(self, x):
         out = self.relu(self.bn1(self.conv1(x)))
@@ -156,17 +165,25 @@ def load_backbone_weights(backbone: nn.Module, path) -> None:
         raise BackboneWeightsError(f"{path}: expected a state dict, got {type(state).__name__}")
     state = {k: v for k, v in _strip_prefix(state).items() if not k.startswith("fc.")}
     own = backbone.state_dict()
-    optional = {k for k in own if k.endswith("num_batches_tracked")}  # absent from old torchvision files
+    optional = {
+        k for k in own if k.endswith("num_batches_tracked")
+    }  # absent from old torchvision files
     missing = sorted(set(own) - set(state) - optional)
     unexpected = sorted(set(state) - set(own))
     wrong = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
     if missing or unexpected or wrong:
         detail = "; ".join(
             f"{what} {len(keys)} (e.g. {keys[:3]})"
-            for what, keys in (("missing", missing), ("unexpected", unexpected), ("wrong shape", wrong))
+            for what, keys in (
+                ("missing", missing),
+                ("unexpected", unexpected),
+                ("wrong shape", wrong),
+            )
             if keys
         )
-        raise BackboneWeightsError(f"{path}: does not match the {type(backbone).__name__} keys: {detail}")
+        raise BackboneWeightsError(
+            f"{path}: does not match the {type(backbone).__name__} keys: {detail}"
+        )
     backbone.load_state_dict({**{k: own[k] for k in optional}, **state}, strict=True)
 
 
@@ -188,14 +205,22 @@ class NavNet(nn.Module):
             load_backbone_weights(self.backbone, backbone_weights)
             log.info("backbone %s: loaded weights from %s", config.backbone, backbone_weights)
         else:
-            log.info("backbone %s: no weights given, training from scratch", config.backbone)
+            (log.warning if config.backbone == "resnet50" else log.info)(
+                "backbone %s: no weights given, training from scratch", config.backbone
+            )
         self.reduce = nn.Sequential(
-            nn.Conv2d(self.backbone.out_channels, 128, 3, padding=1), nn.ReLU(inplace=True), nn.MaxPool2d(2)
+            nn.Conv2d(self.backbone.out_channels, 128, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(2),
         )
         flat = self._flat_size()
         layers, width = [], flat + 4
         for _ in range(config.fc_layers):
-            layers += [nn.Linear(width, config.fc_width), nn.ReLU(inplace=True), nn.Dropout(config.dropout)]
+            layers += [
+                nn.Linear(width, config.fc_width),
+                nn.ReLU(inplace=True),
+                nn.Dropout(config.dropout),
+            ]
             width = config.fc_width
         self.fc = nn.Sequential(*layers)
         self.head = nn.Linear(width, config.target_dim)
@@ -231,7 +256,9 @@ class NavNet(nn.Module):
             image = image.permute(0, 3, 1, 2).float() / 255.0
         s = self.config.input_size
         if image.shape[-2:] != (s, s):
-            image = F.interpolate(image, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+            image = F.interpolate(
+                image, size=(s, s), mode="bilinear", align_corners=False, antialias=True
+            )
         return (image - self.image_mean) / self.image_std
 
     def forward(self, image: torch.Tensor, goal: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
@@ -255,7 +282,9 @@ class NavNet(nn.Module):
         if self.config.head == "wayptnav":
             xy = out[:, :2] * self.target_std + self.target_mean
             return torch.cat([xy, torch.atan2(out[:, 3:4], out[:, 2:3])], 1)
-        return (out * self.target_std + self.target_mean).reshape(out.shape[0], self.config.horizon, 2)
+        return (out * self.target_std + self.target_mean).reshape(
+            out.shape[0], self.config.horizon, 2
+        )
 
     @torch.no_grad()
     def predict(self, image, goal, speed) -> torch.Tensor:

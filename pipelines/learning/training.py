@@ -77,7 +77,9 @@ def _setup_dist(device: str) -> _Dist:
     owns = not dist.is_initialized()
     if owns:
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
-    return _Dist(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")), owns)
+    return _Dist(
+        dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")), owns
+    )
 
 
 def _device(spec: TrainSpec, local_rank: int) -> str:
@@ -94,7 +96,9 @@ def _check_stats(stats: dict, head: str) -> None:
     need = ["image", "goal", "speed", TARGET[head]]
     missing = [k for k in need if k not in stats or "mean" not in stats[k]]
     if missing:
-        raise DatasetError(f"normalisation statistics lack {missing} (have {sorted(stats)}) for head '{head}'")
+        raise DatasetError(
+            f"normalisation statistics lack {missing} (have {sorted(stats)}) for head '{head}'"
+        )
 
 
 def _datasets(spec: TrainSpec, train_shards, val_shards, split: dict | None):
@@ -105,7 +109,9 @@ def _datasets(spec: TrainSpec, train_shards, val_shards, split: dict | None):
     val_ds = ShardDataset(val_shards, spec.head, val_eps)
     for name, ds in (("training", train_ds), ("validation", val_ds)):
         if len(ds) == 0:
-            raise DatasetError(f"the {name} split is empty ({len(ds.paths)} shards, episode filter applied)")
+            raise DatasetError(
+                f"the {name} split is empty ({len(ds.paths)} shards, episode filter applied)"
+            )
     if train_ds.image_shape != val_ds.image_shape or train_ds.target_shape != val_ds.target_shape:
         raise DatasetError("training and validation shards have different image or target shapes")
     return train_ds, val_ds
@@ -119,7 +125,9 @@ def _mean_baseline(model: NavNet, train_ds: ShardDataset, val_ds: ShardDataset) 
     return float(((v - t.mean(0)) ** 2).mean())
 
 
-def _loader(ds, batch: int, sampler, workers: int, seed: int, pin: bool, drop_last: bool) -> DataLoader:
+def _loader(
+    ds, batch: int, sampler, workers: int, seed: int, pin: bool, drop_last: bool
+) -> DataLoader:
     """A DataLoader with its own generator (keeps the global RNG untouched, for exact resumes)."""
     return DataLoader(
         ds,
@@ -153,13 +161,17 @@ def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
     """Mean validation MSE over all ranks (each rank takes every world-th sample)."""
     model.eval()
     subset = Subset(val_ds, list(range(d.rank, len(val_ds), d.world)))
-    loader = _loader(subset, spec.batch_size, None, spec.num_workers, spec.seed, device != "cpu", False)
+    loader = _loader(
+        subset, spec.batch_size, None, spec.num_workers, spec.seed, device != "cpu", False
+    )
     sums = torch.zeros(2, dtype=torch.float64, device=device)
     with torch.no_grad():
         for batch in loader:
             batch = _to(batch, device)
             n = batch["image"].shape[0]
-            sums += torch.tensor([_loss(model, batch, device, spec.amp, None, None).item() * n, n], device=device)
+            sums += torch.tensor(
+                [_loss(model, batch, device, spec.amp, None, None).item() * n, n], device=device
+            )
     if d.world > 1:
         dist.all_reduce(sums)
     model.train()
@@ -197,7 +209,9 @@ def plot_loss_curve(metrics_path, png_path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [json.loads(line) for line in Path(metrics_path).read_text().splitlines() if line.strip()]
+    rows = [
+        json.loads(line) for line in Path(metrics_path).read_text().splitlines() if line.strip()
+    ]
     fig, ax = plt.subplots(figsize=(6, 4))
     ep = [r["epoch"] for r in rows]
     for key, style in (("train_loss", "-o"), ("val_loss", "-s"), ("val_loss_mean_baseline", "--")):
@@ -231,14 +245,22 @@ def load_exported(path, device: str = "cpu") -> NavNet:
     if not isinstance(payload, dict) or payload.get("format") != EXPORT_FORMAT:
         raise ValueError(f"{path}: not a {EXPORT_FORMAT} export")
     if payload["format_version"] > EXPORT_VERSION:
-        raise ValueError(f"{path}: format version {payload['format_version']} is newer than {EXPORT_VERSION}")
+        raise ValueError(
+            f"{path}: format version {payload['format_version']} is newer than {EXPORT_VERSION}"
+        )
     model = NavNet(ModelConfig(**payload["config"]), payload["stats"])
     model.load_state_dict(payload["state_dict"])
     model.exported = {k: v for k, v in payload.items() if k != "state_dict"}
     return model.to(device).eval()
 
 
-RUN_KNOBS = ("num_workers", "device", "checkpoint_every", "epochs", "max_steps")  # may change on resume
+RUN_KNOBS = (
+    "num_workers",
+    "device",
+    "checkpoint_every",
+    "epochs",
+    "max_steps",
+)  # may change on resume
 
 
 def _fixed(spec: dict) -> dict:
@@ -246,11 +268,20 @@ def _fixed(spec: dict) -> dict:
     return {k: v for k, v in spec.items() if k not in RUN_KNOBS}
 
 
-def _resume(out_dir, spec: TrainSpec, config: ModelConfig, model, opt, gen, device: str, d: _Dist) -> dict:
+def _resume(
+    out_dir, spec: TrainSpec, config: ModelConfig, model, opt, gen, device: str, d: _Dist
+) -> dict:
     """Restore a run from its LAST checkpoint; returns the loop position (fresh run: zeros)."""
     path = last_checkpoint(out_dir)
     if path is None:
-        return {"step": 0, "epoch": 0, "loss_sum": 0.0, "loss_steps": 0, "history": [], "from": None}
+        return {
+            "step": 0,
+            "epoch": 0,
+            "loss_sum": 0.0,
+            "loss_steps": 0,
+            "history": [],
+            "from": None,
+        }
     ck = load_checkpoint(path)
     if _fixed(ck["spec"]) != _fixed(asdict(spec)) or ck["config"] != config.to_dict():
         raise ValueError(f"{path}: checkpoint of a different spec/config; use another out_dir")
@@ -263,11 +294,16 @@ def _resume(out_dir, spec: TrainSpec, config: ModelConfig, model, opt, gen, devi
     return {**ck["position"], "history": ck["history"], "from": str(path)}
 
 
-def _save(out_dir, spec, config, model, opt, gen, device, d: _Dist, position: dict, history) -> None:
+def _save(
+    out_dir, spec, config, model, opt, gen, device, d: _Dist, position: dict, history
+) -> None:
     """Checkpoint (rank 0 writes; all ranks contribute RNG states)."""
     rng = _gather({"torch": _rng_state(device), "augment": gen.get_state()}, d)
     if d.rank == 0:
-        rng = [{"torch": {k: v.cpu() for k, v in r["torch"].items()}, "augment": r["augment"]} for r in rng]
+        rng = [
+            {"torch": {k: v.cpu() for k, v in r["torch"].items()}, "augment": r["augment"]}
+            for r in rng
+        ]
         core = model.module if hasattr(model, "module") else model
         state = {
             "spec": asdict(spec),
@@ -297,24 +333,34 @@ def train(
     halt_after: stop after this many steps of this call without saving, as a kill would (tests).
     """
     out_dir = Path(out_dir)
-    d = _setup_dist(spec.device if spec.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+    d = _setup_dist(
+        spec.device if spec.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+    )
     try:
-        return _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d)
+        return _train(
+            spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d
+        )
     finally:
         if d.owns_group:
             dist.destroy_process_group()
 
 
-def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist) -> dict:
+def _train(
+    spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist
+) -> dict:
     """train() inside the process group."""
     device = _device(spec, d.local_rank)
-    _check_stats(stats, spec.head)
     train_ds, val_ds = _datasets(spec, train_shards, val_shards, split)
+    _check_stats(stats, spec.head)
     horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
     config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
-    spe = len(train_ds) // d.world // spec.batch_size
+    spe = (
+        len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // spec.batch_size
+    )  # steps/epoch
     if spe == 0:
-        raise DatasetError(f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}")
+        raise DatasetError(
+            f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}"
+        )
     total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
     epochs = math.ceil(total / spe)
 
@@ -337,15 +383,26 @@ def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt
     aug = AugmentSpec(prob=spec.augment_prob) if spec.augment_prob > 0 else None
 
     step, done_now = pos["step"], 0
-    bar = tqdm(total=total, initial=step, disable=not progress or d.rank != 0, desc=f"train {spec.head}")
+    bar = tqdm(
+        total=total, initial=step, disable=not progress or d.rank != 0, desc=f"train {spec.head}"
+    )
     timing = {"wait": 0.0, "compute": 0.0, "samples": 0}
     net.train()
     for epoch in range(pos["epoch"], epochs):
-        sampler = DistributedSampler(train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True)
+        sampler = DistributedSampler(
+            train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True
+        )
         sampler.set_epoch(epoch)
         skip = (step - epoch * spe) * spec.batch_size
-        loader = _loader(train_ds, spec.batch_size, _Skip(sampler, skip), spec.num_workers, spec.seed + epoch,
-                         device != "cpu", True)
+        loader = _loader(
+            train_ds,
+            spec.batch_size,
+            _Skip(sampler, skip),
+            spec.num_workers,
+            spec.seed + epoch,
+            device != "cpu",
+            True,
+        )
         t0 = time.perf_counter()
         for batch in loader:
             t1 = time.perf_counter()
@@ -362,8 +419,11 @@ def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt
             timing["compute"] += t2 - t1
             timing["samples"] += spec.batch_size * d.world
             bar.update(1)
-            bar.set_postfix(loss=f"{value:.4f}", sps=f"{spec.batch_size * d.world / (t2 - t0):.0f}",
-                            wait=f"{t1 - t0:.3f}s")
+            bar.set_postfix(
+                loss=f"{value:.4f}",
+                sps=f"{spec.batch_size * d.world / (t2 - t0):.0f}",
+                wait=f"{t1 - t0:.3f}s",
+            )
             t0 = t2
             if halt_after is not None and done_now >= halt_after:
                 bar.close()
@@ -371,7 +431,18 @@ def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt
             if step >= total:
                 break
             if step % spec.checkpoint_every == 0 and step % spe != 0:
-                _save(out_dir, spec, config, net, opt, gen, device, d, {**pos, "step": step, "epoch": epoch}, history)
+                _save(
+                    out_dir,
+                    spec,
+                    config,
+                    net,
+                    opt,
+                    gen,
+                    device,
+                    d,
+                    {**pos, "step": step, "epoch": epoch},
+                    history,
+                )
         val = _validate(net, val_ds, spec, device, d)
         row = {
             "epoch": epoch + 1 if step % spe == 0 else round(step / spe, 3),
@@ -385,8 +456,18 @@ def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt
         pos.update(loss_sum=0.0, loss_steps=0)
         if d.rank == 0:
             _write_metrics(out_dir, history)
-            plot_loss_curve(out_dir / "metrics.jsonl", out_dir / "loss_curve.png")
-        _save(out_dir, spec, config, net, opt, gen, device, d, {**pos, "step": step, "epoch": epoch + 1}, history)
+        _save(
+            out_dir,
+            spec,
+            config,
+            net,
+            opt,
+            gen,
+            device,
+            d,
+            {**pos, "step": step, "epoch": epoch + 1},
+            history,
+        )
         if step >= total:
             break
     bar.close()
@@ -412,8 +493,14 @@ def _train(spec, train_shards, val_shards, stats, out_dir, progress, split, halt
         "plot_path": str(out_dir / "loss_curve.png"),
     }
     if d.rank == 0:
-        extra = {"spec": asdict(spec), "split": split, "summary": summary, "train_shards": list(map(str, train_shards)),
-                 "val_shards": list(map(str, val_shards))}
+        plot_loss_curve(out_dir / "metrics.jsonl", out_dir / "loss_curve.png")
+        extra = {
+            "spec": asdict(spec),
+            "split": split,
+            "summary": summary,
+            "train_shards": list(map(str, train_shards)),
+            "val_shards": list(map(str, val_shards)),
+        }
         export_model(out_dir / "model.pt", model, stats, extra)
     return summary
 

@@ -11,6 +11,7 @@ from pipelines.planning.lqr import tracking_gains
 from pipelines.planning.splines import CandidateSet, SplineLibrary, spline_plan
 from pipelines.planning.waypoints import WaypointGrid
 
+DEFAULT_LIMITS = CarLimits()
 DEFAULT_COST_STRIDE = 4  # cost on every 4th step (0.2 s); see bench/bench_planning.py
 
 
@@ -38,14 +39,14 @@ class Expert:
     the chosen spline itself is always planned and tracked at full resolution.
     """
 
-    def __init__(self, cost, limits: CarLimits = CarLimits(), grid: WaypointGrid | None = None,
+    def __init__(self, cost, limits: CarLimits = DEFAULT_LIMITS, grid: WaypointGrid | None = None,
                  horizon_s: float = 6.0, dt: float = DT, cost_stride: int = DEFAULT_COST_STRIDE,
                  speed_step: float = 0.02, library: SplineLibrary | None = None):
         self.cost = cost
         self.limits = limits
         self.grid = WaypointGrid.default() if grid is None else grid
         self.horizon_s, self.dt = float(horizon_s), float(dt)
-        self.n_steps = int(round(horizon_s / dt))
+        self.n_steps = round(horizon_s / dt)
         if abs(self.n_steps * dt - horizon_s) > 1e-9:
             raise ValueError(f"horizon {horizon_s} s is not a whole number of {dt} s steps")
         self.library = library or SplineLibrary(self.grid.points, limits, horizon_s, self.n_steps,

@@ -17,6 +17,7 @@ import numpy as np
 from pipelines.dynamics import CarLimits
 
 FEASIBILITY_TOL = 1e-6
+DEFAULT_LIMITS = CarLimits()
 
 
 @numba.njit(cache=True, inline="always")
@@ -170,7 +171,7 @@ class SplineLibrary:
     speed rounds to the same bin (bin width `speed_step`).
     """
 
-    def __init__(self, points: np.ndarray, limits: CarLimits = CarLimits(), horizon_s: float = 6.0,
+    def __init__(self, points: np.ndarray, limits: CarLimits = DEFAULT_LIMITS, horizon_s: float = 6.0,
                  n_steps: int = 120, stride: int = 1, speed_step: float = 0.02, max_sets: int = 32):
         if speed_step <= 0:
             raise ValueError(f"speed_step must be > 0, got {speed_step}")
@@ -182,7 +183,7 @@ class SplineLibrary:
     def speed_bin(self, v0: float) -> int:
         """Index of the bin nearest to speed v0 (clipped to [0, v_max])."""
         v = min(max(float(v0), 0.0), self.limits.v_max)
-        return int(round(v / self.speed_step))
+        return round(v / self.speed_step)
 
     def at(self, v0: float) -> CandidateSet:
         """The candidate set of the bin nearest to v0."""

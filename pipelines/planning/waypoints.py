@@ -9,6 +9,7 @@ import numpy as np
 
 from pipelines.world.camera_model import CameraSpec
 
+DEFAULT_CAMERA = CameraSpec()
 HEADING_WEIGHT_M_PER_RAD = 0.5  # in `nearest`, 0.1 rad of heading error counts as 5 cm
 
 
@@ -35,7 +36,7 @@ class WaypointGrid:
         return _default_grid()
 
     @classmethod
-    def image_plane(cls, camera: CameraSpec = CameraSpec(), n_u: int = 33, n_v: int = 31,
+    def image_plane(cls, camera: CameraSpec = DEFAULT_CAMERA, n_u: int = 33, n_v: int = 31,
                     n_theta: int = 21, reach_m: float = 2.5,
                     theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2)) -> WaypointGrid:
         """A grid uniform in pixels over the image rows that see the floor up to reach_m ahead.
@@ -58,7 +59,7 @@ class WaypointGrid:
     def box(cls, x_range: tuple[float, float] = (0.05, 2.5), y_range: tuple[float, float] = (-2.5, 2.5),
             n_x: int = 33, n_y: int = 31, n_theta: int = 21,
             theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2),
-            camera: CameraSpec = CameraSpec()) -> WaypointGrid:
+            camera: CameraSpec = DEFAULT_CAMERA) -> WaypointGrid:
         """A plain (x, y, theta) box grid, keeping the positions the camera sees."""
         xx, yy = np.meshgrid(np.linspace(*x_range, n_x), np.linspace(*y_range, n_y), indexing="ij")
         xy = np.column_stack([xx.ravel(), yy.ravel()])

@@ -114,23 +114,61 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp
     return gx / g, gy / g
 
 
-@numba.njit(cache=True)
-def _fill_slab(values, free, lo, step, px, py, bv, ip, slab):
-    """xy interpolation over free corners at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
+@numba.njit(cache=True, inline="always")
+def _ghost_source(free, jx, jy, cx, cy):
+    """Cell corner (dx, dy) standing in for the obstacle corner (cx, cy): an edge neighbour if free."""
+    if free[jx + 1 - cx, jy + cy]:
+        return 1 - cx, cy
+    if free[jx + cx, jy + 1 - cy]:
+        return cx, 1 - cy
+    return 1 - cx, 1 - cy
 
-    Returns False when no corner of the foot's cell is free.
+
+@numba.njit(cache=True)
+def _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
+    """Bilinear weights on the foot cell's free corners (dx + 2 dy); False if none is free.
+
+    Obstacle corners are dropped (weights renormalised over free ones), except for a TTC step
+    that cannot brake before the wall: there an obstacle corner takes the ghost value
+    V_free * c_obstacle / c_free, linear through zero at the sub-cell wall.
+    """
+    total = 0.0
+    for c in range(4):
+        cx, cy = c % 2, c // 2
+        w = (tx if cx else 1.0 - tx) * (ty if cy else 1.0 - ty)
+        weights[c] = w if free[jx + cx, jy + cy] else 0.0
+        total += weights[c]
+    if total < 1e-9:
+        return False
+    if not doomed:
+        for c in range(4):
+            weights[c] /= total
+        return True
+    for c in range(4):
+        cx, cy = c % 2, c // 2
+        if free[jx + cx, jy + cy]:
+            continue
+        w = (tx if cx else 1.0 - tx) * (ty if cy else 1.0 - ty)
+        sx, sy = _ghost_source(free, jx, jy, cx, cy)
+        c_free = max(clear[jx + sx, jy + sy], 1e-6)
+        ratio = max(min(clear[jx + cx, jy + cy], 0.0) / c_free, -3.0)
+        weights[sx + 2 * sy] += w * ratio
+    return True
+
+
+@numba.njit(cache=True)
+def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights):
+    """xy interpolation at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
+
+    The node itself is always a corner of the foot's cell; its own term is left out of the slab and
+    its xy weight returned (so the update can solve for itself), or -1 when no corner is free.
     """
     nx, ny, nv, nphi = values.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
-    w00 = (1.0 - tx) * (1.0 - ty) if free[jx, jy] else 0.0
-    w10 = tx * (1.0 - ty) if free[jx + 1, jy] else 0.0
-    w01 = (1.0 - tx) * ty if free[jx, jy + 1] else 0.0
-    w11 = tx * ty if free[jx + 1, jy + 1] else 0.0
-    total = w00 + w10 + w01 + w11
-    if total < 1e-9:
-        return False
-    w00, w10, w01, w11 = w00 / total, w10 / total, w01 / total, w11 / total
+    if not _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
+        return -1.0
+    w00, w10, w01, w11 = weights[0], weights[1], weights[2], weights[3]
     for k in range(3):
         kv = bv + k
         for m in range(3):
@@ -138,12 +176,36 @@ def _fill_slab(values, free, lo, step, px, py, bv, ip, slab):
             jp = jp + nphi if jp < 0 else (jp - nphi if jp >= nphi else jp)
             slab[k * 3 + m] = (w00 * values[jx, jy, kv, jp] + w10 * values[jx + 1, jy, kv, jp]
                                + w01 * values[jx, jy + 1, kv, jp] + w11 * values[jx + 1, jy + 1, kv, jp])
-    return True
+    dx, dy = ix - jx, iy - jy
+    w_self = weights[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
+    slab[(iv - bv) * 3 + 1] -= w_self * values[ix, iy, iv, ip]
+    return w_self
 
 
 @numba.njit(cache=True)
-def _game(slab, tab, iv, n_signs, ttc):
-    """Game over the slab: the control (a, w) answers the heading disturbance's sign."""
+def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
+    """True if the speed toward the nearest wall cannot be braked within the foot's clearance."""
+    gx, gy = _clearance_gradient(clear, ix, iy, step)
+    g = np.hypot(gx, gy)
+    if g <= 1e-12:
+        return False
+    closing = -(vx * gx + vy * gy) / g
+    return closing > 0.0 and closing * closing > 2.0 * a_max * max(c_foot, 0.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _row_weight(r, k, f):
+    """Weight of slab row (or column) r in a linear interpolation between k and k + 1 at fraction f."""
+    return 1.0 - f if r == k else (f if r == k + 1 else 0.0)
+
+
+@numba.njit(cache=True)
+def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap):
+    """Game over the slab: the control (a, w) answers the heading disturbance's sign.
+
+    Each candidate is solved for the node's own value: V = (tau + rest) / (1 - self weight).
+    """
+    tau = tab[iv, T_TAU]
     outer = np.inf if ttc else -np.inf
     for si in range(n_signs):
         inner = -np.inf if ttc else np.inf
@@ -153,11 +215,14 @@ def _game(slab, tab, iv, n_signs, ttc):
             p0 = (1.0 - fp) * slab[m] + fp * slab[m + 1]
             p1 = (1.0 - fp) * slab[3 + m] + fp * slab[4 + m]
             p2 = (1.0 - fp) * slab[6 + m] + fp * slab[7 + m]
+            w_phi = w_self * _row_weight(1, m, fp)
             for ai in range(3):
                 k = int(tab[iv, T_KA + ai])
                 fv = tab[iv, T_FA + ai]
                 lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
-                val = (1.0 - fv) * lo_v + fv * hi_v
+                rest = tau + (1.0 - fv) * lo_v + fv * hi_v
+                keep = 1.0 - w_phi * _row_weight(k_self, k, fv)
+                val = rest / keep if keep > 1e-9 else cap  # a node that cannot leave itself
                 inner = max(inner, val) if ttc else min(inner, val)
         outer = min(outer, inner) if ttc else max(outer, inner)
     return outer
@@ -178,7 +243,7 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab):
+def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap."""
     ttc = par[MODE] == TTC
     cap = par[CAP]
@@ -196,14 +261,21 @@ def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, i
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
+    doomed = False
     if not safe[ix, iy]:
         hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
         if hit >= 0.0:
             return hit
-    if not _fill_slab(values, free, lo, step, px, py, int(tab[iv, T_BV]), ip, slab):
+        if ttc:
+            c_foot = clearance_at(clear, lo, step, px, py)
+            doomed = _cannot_brake(clear, ix, iy, step, vel * cosp[ip], vel * sinp[ip], c_foot, par[A_MAX])
+    bv = int(tab[iv, T_BV])
+    w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
+    if w_self < 0.0:
         return tau if ttc else cap
     n_signs = 2 if par[D_PHI] > 0.0 else 1
-    return min(cap, tau + _game(slab, tab, iv, n_signs, ttc))
+    # ghost corners (TTC) can extrapolate below zero: a time is never negative
+    return min(cap, max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0))
 
 
 @numba.njit(cache=True, inline="always")
@@ -226,6 +298,7 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
     """
     nx, ny, nv, _ = values.shape
     slab = np.empty(9)
+    weights = np.empty(4)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -241,7 +314,7 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
                     new = min(old, update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp,
-                                               ix, iy, iv, ip, slab))
+                                               ix, iy, iv, ip, slab, weights))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:

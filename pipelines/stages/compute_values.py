@@ -150,13 +150,15 @@ def value_grid(occ, vcfg, task: dict | None):
     from pipelines.reachability import StateGrid
 
     x0, x1, y0, y1 = occ.extent
-    if task is not None:
+    h = vcfg.xy_spacing
+    if task is not None:  # the window's nodes lie on the building's TTC lattice
         pts = np.array([task["start"][:2], task["goal"]])
         m = vcfg.window_margin
-        x0, x1 = max(x0, pts[:, 0].min() - m), min(x1, pts[:, 0].max() + m)
-        y0, y1 = max(y0, pts[:, 1].min() - m), min(y1, pts[:, 1].max() + m)
-    h = vcfg.xy_spacing
-    nx, ny = int(np.floor((x1 - x0) / h)) + 1, int(np.floor((y1 - y0) / h)) + 1
+        wx0 = x0 + np.floor(max(0.0, pts[:, 0].min() - m - x0) / h) * h
+        wy0 = y0 + np.floor(max(0.0, pts[:, 1].min() - m - y0) / h) * h
+        x0, x1 = wx0, min(x1, pts[:, 0].max() + m)
+        y0, y1 = wy0, min(y1, pts[:, 1].max() + m)
+    nx, ny = int(np.floor((x1 - x0) / h + 1e-9)) + 1, int(np.floor((y1 - y0) / h + 1e-9)) + 1
     if nx < 4 or ny < 4:
         raise ValueError(f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
                          "lower values.xy_spacing")

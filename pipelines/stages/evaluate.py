@@ -131,7 +131,7 @@ def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model,
 
 def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values_dir, steps: int):
     """The planner of an agent for one task."""
-    from pipelines.stages.generate import make_expert
+    from pipelines.stages.generate import make_expert, waypoint_tracker
 
     kind, _, expert = agent.partition("-")
     if kind == "expert":
@@ -143,7 +143,7 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
     renderer = renderer_for(building.name, building.scene, common.camera_of(cfg))
     if kind == "e2e":
         return ControlAgent(net, renderer, steps)
-    return WaypointAgent(net, renderer, steps, make_expert(cfg, "heuristic", building, task, None))
+    return WaypointAgent(net, renderer, steps, waypoint_tracker(cfg))
 
 
 _MODELS: dict = {}

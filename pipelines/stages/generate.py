@@ -12,6 +12,7 @@ import numpy as np
 
 from pipelines.config import Config
 from pipelines.dynamics import DT
+from pipelines.planning.expert import Expert
 from pipelines.stages import common
 from pipelines.stages.compute_values import value_map_path
 from pipelines.stages.plan import EXPERT_VARIANT
@@ -118,7 +119,6 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
 def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
     """The MPC expert of the given kind for one task."""
     from pipelines.planning.costs import HeuristicCost, ReachabilityCost
-    from pipelines.planning.expert import Expert
     from pipelines.stages.compute_values import read_value_map
 
     if expert == "heuristic":
@@ -130,6 +130,14 @@ def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path
     grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
                                     cfg.generate.horizon_s)
     return Expert(cost, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
+                  dt=DT, library=library)
+
+
+def waypoint_tracker(cfg: Config):
+    """The planner's grid, splines and LQR without a cost: snaps and tracks given waypoints."""
+    grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
+                                    cfg.generate.horizon_s)
+    return Expert(None, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
                   dt=DT, library=library)
 
 

@@ -57,7 +57,7 @@ def _load_scene(path: Path) -> trimesh.Scene:
         raise MapError(f"{path}: mesh file not found")
     try:
         return trimesh.load(path, force="scene")
-    except Exception as err:  # trimesh raises many types for bad files
+    except Exception as err:  # noqa: BLE001 -- trimesh raises many types for bad files
         raise MapError(f"{path}: not a readable OBJ, PLY or GLB mesh ({type(err).__name__}: {err})") from None
 
 
@@ -100,23 +100,24 @@ def _fill_solids(occupied: np.ndarray, resolution: float) -> np.ndarray:
 def _clip_slab(tri, lo, hi, out):
     """Clip a triangle to lo <= z <= hi (Sutherland-Hodgman); vertices into out, returns count."""
     buf = np.empty((8, 3))
+    out[:3] = tri
     n = 3
-    for i in range(3):
-        out[i] = tri[i]
     for side in range(2):
         m = 0
         for i in range(n):
-            a, b = out[i], out[(i + 1) % n]
-            da = a[2] - lo if side == 0 else hi - a[2]
-            db = b[2] - lo if side == 0 else hi - b[2]
+            j = (i + 1) % n
+            da = out[i, 2] - lo if side == 0 else hi - out[i, 2]
+            db = out[j, 2] - lo if side == 0 else hi - out[j, 2]
             if da >= 0.0:
-                buf[m] = a
+                for k in range(3):
+                    buf[m, k] = out[i, k]
                 m += 1
             if (da >= 0.0) != (db >= 0.0):
-                buf[m] = a + (b - a) * (da / (da - db))
+                f = da / (da - db)
+                for k in range(3):
+                    buf[m, k] = out[i, k] + (out[j, k] - out[i, k]) * f
                 m += 1
-        for i in range(m):
-            out[i] = buf[i]
+        out[:m] = buf[:m]
         n = m
         if n == 0:
             break

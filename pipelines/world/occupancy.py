@@ -60,12 +60,15 @@ class OccupancyMap:
 
     @cached_property
     def clearance(self) -> np.ndarray:
-        """Signed distance (m) from each cell centre to the nearest blocked cell; negative inside."""
-        if not self.blocked.any():
-            return np.full(self.shape, np.inf)
-        outside = ndimage.distance_transform_edt(~self.blocked) * self.resolution
-        inside = ndimage.distance_transform_edt(self.blocked) * self.resolution
-        return np.where(self.blocked, -inside, outside).astype(np.float64)
+        """Signed distance (m) from each cell centre to the nearest blocked cell's face; negative inside.
+
+        Beyond the grid counts as blocked, so an open map edge is a wall.
+        """
+        blocked = np.pad(self.blocked, 1, constant_values=True)
+        half = 0.5 * self.resolution
+        outside = ndimage.distance_transform_edt(~blocked) * self.resolution - half
+        inside = ndimage.distance_transform_edt(blocked) * self.resolution - half
+        return np.where(blocked, -inside, outside)[1:-1, 1:-1].astype(np.float64)
 
     @cached_property
     def signed_distance(self) -> np.ndarray:

@@ -100,8 +100,9 @@ def procedural_map(spec: ProceduralSpec, name: str | None = None) -> tuple[Occup
 
 
 def _to_cells(spec: ProceduralSpec) -> _Cells:
-    r = spec.resolution
-    n = lambda m: max(1, int(round(m / r)))  # noqa: E731
+    def n(metres):
+        return max(1, round(metres / spec.resolution))
+
     return _Cells(n(spec.wall_thickness_m), n(spec.min_room_m), n(spec.max_room_m),
                   (n(spec.door_width_m[0]), n(spec.door_width_m[1])), n(CORNER_MARGIN_M),
                   n(spec.corridor_width_m), (n(spec.furniture_m[0]), n(spec.furniture_m[1])))
@@ -215,21 +216,28 @@ def _label_doorways(labels: np.ndarray) -> np.ndarray:
 
 
 def _add_clutter(rng, walls, labels, rooms, doors, c: _Cells, spec: ProceduralSpec):
-    """Walls plus furniture blocks added one by one, each kept only if all rooms stay joined."""
+    """Walls plus furniture blocks, room by room, dropping blocks that would split a room."""
     keepout = np.zeros(walls.shape, bool)
-    k = int(round(DOOR_KEEPOUT_M / spec.resolution))
+    k = round(DOOR_KEEPOUT_M / spec.resolution)
     for x0, y0, x1, y1 in doors:
         keepout[max(0, y0 - k):y1 + k, max(0, x0 - k):x1 + k] = True
     mean_area = np.mean(c.furniture) ** 2
     occ = walls.copy()
     for room in rooms:
         area = (room[2] - room[0]) * (room[3] - room[1])
-        for _ in range(rng.poisson(spec.clutter_density * area / mean_area)):
-            for _ in range(CLUTTER_TRIES):
-                block = _furniture_block(rng, room, c)
-                if block is not None and _try_block(occ, block, keepout, labels, spec):
-                    break
+        count = rng.poisson(spec.clutter_density * area / mean_area)
+        blocks = [_clear_block(rng, room, keepout, c) for _ in range(count)]
+        _place(occ, [b for b in blocks if b is not None], room, labels, spec)
     return occ
+
+
+def _clear_block(rng, room, keepout, c: _Cells):
+    """A furniture block in `room` clear of the door keep-outs, or None after a few tries."""
+    for _ in range(CLUTTER_TRIES):
+        block = _furniture_block(rng, room, c)
+        if block is not None and not keepout[block[1]:block[3], block[0]:block[2]].any():
+            return block
+    return None
 
 
 def _furniture_block(rng, room, c: _Cells):
@@ -245,29 +253,39 @@ def _furniture_block(rng, room, c: _Cells):
     return bx, by, bx + int(sx), by + int(sy)
 
 
-def _try_block(occ, block, keepout, labels, spec: ProceduralSpec) -> bool:
-    """Add `block` to `occ` in place if it avoids door keep-outs and keeps the free space joined."""
-    x0, y0, x1, y1 = block
-    if keepout[y0:y1, x0:x1].any():
-        return False
-    trial = occ.copy()
-    trial[y0:y1, x0:x1] = True
-    if not _joined(trial, labels, spec):
-        return False
-    occ[y0:y1, x0:x1] = True
-    return True
+def _place(occ, blocks, room, labels, spec: ProceduralSpec) -> None:
+    """Add blocks to `occ` in place: all at once when the room stays joined, else one by one."""
+    if _room_joined(_with(occ, blocks), room, labels, spec):
+        occ[:] = _with(occ, blocks)
+        return
+    for block in blocks:
+        trial = _with(occ, [block])
+        if _room_joined(trial, room, labels, spec):
+            occ[:] = trial
 
 
-def _free(occupied: np.ndarray, spec: ProceduralSpec) -> np.ndarray:
-    """Free cells as OccupancyMap.free defines them (clearance above the robot radius)."""
-    return ndimage.distance_transform_edt(~occupied) * spec.resolution > spec.robot_radius
+def _with(occ, blocks) -> np.ndarray:
+    """A copy of `occ` with the blocks occupied."""
+    out = occ.copy()
+    for x0, y0, x1, y1 in blocks:
+        out[y0:y1, x0:x1] = True
+    return out
 
 
-def _joined(occupied: np.ndarray, labels: np.ndarray, spec: ProceduralSpec) -> bool:
-    """True when the free space is one component that reaches every room."""
-    free = _free(occupied, spec)
-    _, count = ndimage.label(free)
-    return count == 1 and np.unique(labels[free]).size == labels.max() + 1
+def _room_joined(occ, room, labels, spec: ProceduralSpec) -> bool:
+    """True when the room's free cells (doorways included) form one component.
+
+    Doorways stay clear of furniture, so this keeps every door of the room reachable from every
+    other, and the rest of the plan is untouched. Only a window around the room is needed: any
+    obstacle within the robot radius of a room cell lies inside it.
+    """
+    m = int(np.ceil(spec.robot_radius / spec.resolution)) + 2
+    x0, y0, x1, y1 = room
+    win = np.s_[max(0, y0 - m):y1 + m, max(0, x0 - m):x1 + m]
+    face = (ndimage.distance_transform_edt(~occ[win]) - 0.5) * spec.resolution  # as OccupancyMap
+    free = face > spec.robot_radius
+    mine = free & (labels[win] == labels[y0, x0])
+    return ndimage.label(mine)[1] == 1
 
 
 def _check_connected(occupied: np.ndarray, labels: np.ndarray, spec: ProceduralSpec) -> None:

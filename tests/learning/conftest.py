@@ -23,7 +23,9 @@ def synthetic_columns(n: int, seed: int, first_episode: int = 0, controls: bool 
         "image": image,
         "speed": rng.uniform(0, 0.6, (n, 2)).astype(np.float32),
         "goal": goal,
-        "waypoint": np.stack([1.0 + 0.5 * u + 0.3 * goal[:, 0], 0.8 * u, 1.2 * u + 0.3 * goal[:, 1]], 1).astype(np.float32),
+        "waypoint": np.stack(
+            [1.0 + 0.5 * u + 0.3 * goal[:, 0], 0.8 * u, 1.2 * u + 0.3 * goal[:, 1]], 1
+        ).astype(np.float32),
         "state": rng.normal(size=(n, 4)).astype(np.float32),
         "episode": (first_episode + np.arange(n) // 10).astype(np.int64),
         "step": (np.arange(n) % 10).astype(np.int32),

@@ -6,7 +6,12 @@ import torch
 from torch.utils.data import DataLoader
 
 from pipelines.datasets import DatasetError, open_shard
-from pipelines.learning.data import ShardDataset, shard_episodes, split_by_building, split_by_episode
+from pipelines.learning.data import (
+    ShardDataset,
+    shard_episodes,
+    split_by_building,
+    split_by_episode,
+)
 
 
 def test_split_by_episode_is_disjoint_seeded_and_complete():

@@ -19,8 +19,15 @@ def torchvision_resnet50_shapes() -> dict:
     shapes = {}
 
     def bn(prefix, c):
-        shapes.update({f"{prefix}.weight": (c,), f"{prefix}.bias": (c,), f"{prefix}.running_mean": (c,),
-                       f"{prefix}.running_var": (c,), f"{prefix}.num_batches_tracked": ()})
+        shapes.update(
+            {
+                f"{prefix}.weight": (c,),
+                f"{prefix}.bias": (c,),
+                f"{prefix}.running_mean": (c,),
+                f"{prefix}.running_var": (c,),
+                f"{prefix}.num_batches_tracked": (),
+            }
+        )
 
     shapes["conv1.weight"] = (64, 3, 7, 7)
     bn("bn1", 64)
@@ -52,11 +59,17 @@ def test_resnet50_names_and_shapes_match_torchvision(resnet):
     expected = {k: v for k, v in torchvision_resnet50_shapes().items() if not k.startswith("fc.")}
     own = {k: tuple(v.shape) for k, v in resnet.state_dict().items()}
     assert own == expected
-    assert sum(p.numel() for p in resnet.parameters()) == 25_557_032 - 2048 * 1000 - 1000  # resnet50 less fc
+    assert (
+        sum(p.numel() for p in resnet.parameters()) == 25_557_032 - 2048 * 1000 - 1000
+    )  # resnet50 less fc
 
 
 def test_torchvision_style_state_dict_loads_strictly(resnet, tmp_path):
-    state = {f"module.{k}": v.clone() + 1.0 for k, v in resnet.state_dict().items() if "num_batches" not in k}
+    state = {
+        f"module.{k}": v.clone() + 1.0
+        for k, v in resnet.state_dict().items()
+        if "num_batches" not in k
+    }
     state["module.fc.weight"], state["module.fc.bias"] = torch.zeros(1000, 2048), torch.zeros(1000)
     torch.save(state, tmp_path / "tv.pth")
     fresh = ResNet50Backbone()
@@ -72,11 +85,16 @@ def test_mismatching_weights_fail_clearly(resnet, tmp_path):
     state["layer3.0.conv2.weight"] = torch.zeros(256, 256, 1, 1)
     del state["layer4.2.bn3.bias"]
     torch.save(state, tmp_path / "bad.pth")
-    with pytest.raises(BackboneWeightsError, match=r"missing 1.*layer4\.2\.bn3\.bias.*wrong shape 1.*layer3\.0\.conv2"):
+    with pytest.raises(
+        BackboneWeightsError,
+        match=r"missing 1.*layer4\.2\.bn3\.bias.*wrong shape 1.*layer3\.0\.conv2",
+    ):
         load_backbone_weights(ResNet50Backbone(), tmp_path / "bad.pth")
     torch.save({"conv1.weight": torch.zeros(32, 3, 5, 5)}, tmp_path / "small.pth")
     with pytest.raises(BackboneWeightsError, match="missing"):
-        NavNet(ModelConfig(backbone="resnet50", image_size=64), backbone_weights=tmp_path / "small.pth")
+        NavNet(
+            ModelConfig(backbone="resnet50", image_size=64), backbone_weights=tmp_path / "small.pth"
+        )
     with pytest.raises(BackboneWeightsError, match="does not exist"):
         load_backbone_weights(ResNet50Backbone(), tmp_path / "nope.pth")
 
@@ -84,18 +102,28 @@ def test_mismatching_weights_fail_clearly(resnet, tmp_path):
 def test_heads_shapes_and_resize():
     for head, shape in (("wayptnav", (3, 3)), ("e2e", (3, 30, 2))):
         model = NavNet(ModelConfig(head=head, image_size=32)).eval()
-        out = model.predict(torch.zeros(3, 64, 48, 3, dtype=torch.uint8), torch.zeros(3, 2), torch.zeros(3, 2))
+        out = model.predict(
+            torch.zeros(3, 64, 48, 3, dtype=torch.uint8), torch.zeros(3, 2), torch.zeros(3, 2)
+        )
         assert out.shape == shape
     n_fc = [m for m in model.fc if isinstance(m, torch.nn.Linear)]
     drop = [m for m in model.fc if isinstance(m, torch.nn.Dropout)]
-    assert len(n_fc) == 5 and all(m.out_features == 128 for m in n_fc) and all(d.p == 0.2 for d in drop)
-    assert n_fc[0].in_features == 128 + 4  # flattened conv-128 features (1 x 1 at 32 px) + goal, speed
+    assert (
+        len(n_fc) == 5
+        and all(m.out_features == 128 for m in n_fc)
+        and all(d.p == 0.2 for d in drop)
+    )
+    assert (
+        n_fc[0].in_features == 128 + 4
+    )  # flattened conv-128 features (1 x 1 at 32 px) + goal, speed
     assert model.reduce[0].out_channels == 128 and model.reduce[0].kernel_size == (3, 3)
 
 
 def test_resnet_backbone_model_runs():
     model = NavNet(ModelConfig(backbone="resnet50", image_size=64)).eval()
-    assert model.predict(torch.zeros(1, 64, 64, 3, dtype=torch.uint8), torch.zeros(1, 2), torch.zeros(1, 2)).shape == (1, 3)
+    assert model.predict(
+        torch.zeros(1, 64, 64, 3, dtype=torch.uint8), torch.zeros(1, 2), torch.zeros(1, 2)
+    ).shape == (1, 3)
 
 
 def test_heading_encoding_has_no_wrap_jump_and_decodes():
@@ -103,10 +131,14 @@ def test_heading_encoding_has_no_wrap_jump_and_decodes():
     model = NavNet(ModelConfig(image_size=32), stats)
     a = torch.tensor([[1.0, 0.0, math.pi - 0.01]])
     b = torch.tensor([[1.0, 0.0, -math.pi + 0.01]])
-    assert float(((model.encode(a) - model.encode(b)) ** 2).sum()) < 1e-3  # 0.02 rad apart, not 2 pi
+    assert (
+        float(((model.encode(a) - model.encode(b)) ** 2).sum()) < 1e-3
+    )  # 0.02 rad apart, not 2 pi
     wp = torch.tensor([[3.0, -0.5, 2.5], [1.0, 0.5, -3.1]])
     enc = model.encode(wp)
-    assert torch.allclose(enc[:, 0], torch.tensor([1.0, 0.0])) and torch.allclose(enc[:, 1], torch.tensor([-2.0, 0.0]))
+    assert torch.allclose(enc[:, 0], torch.tensor([1.0, 0.0])) and torch.allclose(
+        enc[:, 1], torch.tensor([-2.0, 0.0])
+    )
     assert torch.allclose(model.decode(enc), wp, atol=1e-6)
     e2e = NavNet(ModelConfig(head="e2e", image_size=32, horizon=4))
     controls = torch.randn(2, 4, 2)

@@ -5,6 +5,7 @@ import pytest
 
 from pipelines.planning.costs import HeuristicCost, ReachabilityCost
 from pipelines.world.occupancy import OccupancyMap
+
 DPHI = 2 * np.pi / 30
 
 
@@ -68,7 +69,7 @@ def test_reachability_cost_refuses_a_goal_its_ttr_was_not_solved_for(make_value_
 
 def room(width=4.0, height=3.0, res=0.05, walls=()):
     """A room with a one-cell border wall and extra wall boxes (x0, x1, y0, y1)."""
-    ny, nx = int(round(height / res)), int(round(width / res))
+    ny, nx = round(height / res), round(width / res)
     occ = np.zeros((ny, nx), bool)
     occ[[0, -1], :] = True
     occ[:, [0, -1]] = True

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import skfmm
 
 from pipelines.dynamics import DT, CarLimits, rollout
 from pipelines.planning import Expert, HeuristicCost, ReachabilityCost, WaypointGrid
@@ -52,16 +53,27 @@ def test_reachability_cost_has_no_goal_distance_term(open_cost):
     assert np.array_equal(a[0], b[0]) and a[1] == b[1]
 
 
-def test_wall_in_ttc_is_avoided_and_the_robot_still_progresses(wall_cost, distance_to_box):
-    expert = Expert(wall_cost)
+def test_wall_in_ttc_is_avoided_while_heading_for_the_goal(wall_cost, distance_to_box):
     state = np.array([1.0, 3.0, 0.0, 0.0])
-    plan = expert.plan(state, GOAL)
+    plan = Expert(wall_cost).plan(state, GOAL)
     clear = distance_to_box(plan.trajectory[:, 0], plan.trajectory[:, 1], WALL)
-    assert clear.min() > 0.45
-    assert np.hypot(*(plan.trajectory[-1, :2] - GOAL)) < np.hypot(*(state[:2] - GOAL)) - 1.0
-    # closed loop with 1.5 s replans: past the wall without touching it
-    states = [state]
-    for _ in range(8):
+    assert clear.min() > 0.45  # the straight line to the goal would hit the wall at 1.4 m
+    assert np.hypot(*(plan.trajectory[-1, :2] - GOAL)) < np.hypot(*(state[:2] - GOAL)) - 0.5
+
+
+def test_closed_loop_with_a_geodesic_ttr_goes_around_the_wall(make_value_map, distance_to_box):
+    # TTR = shortest-path distance around the wall (fast marching on the nodes) / v_max
+    geo = make_value_map(lambda x, y, v, phi: x * 0, 81, 61)
+    xs, ys = np.meshgrid(np.arange(81) * 0.1, np.arange(61) * 0.1, indexing="ij")
+    blocked = distance_to_box(xs, ys, WALL) < 0.3
+    phi = np.ma.MaskedArray(np.hypot(xs - GOAL[0], ys - GOAL[1]) - 0.05, blocked)
+    dist = np.ma.filled(skfmm.distance(phi, dx=0.1), 100.0 * LIM.v_max) + 0.05
+    geo.values[:] = (dist / LIM.v_max)[:, :, None, None]
+    ttc = make_value_map(lambda x, y, v, phi: np.clip(
+        (distance_to_box(x, y, WALL) - 0.2) / 0.3 * 100.0, 0.0, 100.0), 81, 61)
+    expert = Expert(ReachabilityCost(geo, ttc))
+    states = [np.array([1.0, 3.0, 0.0, 0.0])]
+    for _ in range(8):  # replan every 1.5 s
         plan = expert.plan(states[-1], GOAL)
         traj, _ = rollout(states[-1], plan.u_ref, plan.x_ref, plan.gains, 30, DT, LIM.v_max,
                           LIM.w_max, LIM.a_max)

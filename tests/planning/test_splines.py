@@ -3,8 +3,13 @@
 import numpy as np
 
 from pipelines.dynamics import DT, CarLimits, rollout
-from pipelines.planning.splines import (SplineLibrary, build_candidates, cost_steps,
-                                        spline_plan, spline_profiles)
+from pipelines.planning.splines import (
+    SplineLibrary,
+    build_candidates,
+    cost_steps,
+    spline_plan,
+    spline_profiles,
+)
 from pipelines.planning.waypoints import WaypointGrid
 
 T, K = 6.0, 120
@@ -13,7 +18,7 @@ WAYPOINTS = np.array([[1.5, 0.4, 0.5], [2.0, -0.6, -0.8], [0.8, 0.3, 1.2], [1.2,
 
 def test_spline_starts_at_the_robot_with_speed_v0_and_ends_at_the_waypoint_at_rest():
     for v0 in (0.0, 0.25, 0.5):
-        states, w, a = spline_profiles(v0, WAYPOINTS, T, K)
+        states, _, _ = spline_profiles(v0, WAYPOINTS, T, K)
         assert np.allclose(states[:, 0], [0.0, 0.0, v0, 0.0], atol=1e-12)
         assert np.allclose(states[:, -1, :2], WAYPOINTS[:, :2], atol=1e-12)
         assert np.allclose(states[:, -1, 2], 0.0, atol=1e-12)
@@ -24,10 +29,10 @@ def test_spline_states_obey_the_car_kinematics():
     states, w, a = spline_profiles(0.3, WAYPOINTS, T, 4000)
     h = T / 4000
     x, y, v, phi = (states[..., i] for i in range(4))
-    dx = np.diff(x, axis=1) / h
     vmid = 0.5 * (v[:, 1:] + v[:, :-1])
     pmid = 0.5 * (phi[:, 1:] + phi[:, :-1])
-    assert np.allclose(dx, vmid * np.cos(pmid), atol=1e-4)
+    assert np.allclose(np.diff(x, axis=1) / h, vmid * np.cos(pmid), atol=1e-4)
+    assert np.allclose(np.diff(y, axis=1) / h, vmid * np.sin(pmid), atol=1e-4)
     assert np.allclose(np.diff(phi, axis=1) / h, 0.5 * (w[:, 1:] + w[:, :-1]), atol=1e-3)
     assert np.allclose(np.diff(v, axis=1) / h, 0.5 * (a[:, 1:] + a[:, :-1]), atol=1e-3)
 

@@ -55,15 +55,16 @@ def test_straight_drive_succeeds_at_the_analytic_time(corridor):
 
 
 def test_wall_collision_at_the_analytic_step(corridor):
-    # right wall cells (centre x = 5.975) are 0.05 k from column 119 - k; a cell is free when that
-    # exceeds 0.18 m, so column 116 (x >= 5.80) is the first inside the dilated wall
+    # the right wall's face is at x = 5.95 (cells 119+); a cell is free when its centre is more
+    # than 0.18 m from that face, so column 115 (x >= 5.75) is the first inside the dilated wall
     task = Task("c-1", "corridor", (2.0, 1.025, 0.0), (1.0, 1.025))
     res = run_episode(Constant(0.6, 0.0), corridor, task)
+    steps = first_step_reaching(5.75 - 2.0)
     assert res.outcome == "collision"
-    assert len(res.controls) == first_step_reaching(5.8 - 2.0) == 142
-    assert res.time_s == pytest.approx(142 * DT)
-    assert res.states[-1, 0] >= 5.8 > res.states[-2, 0]
-    assert res.min_obstacle_distance_m < 0.0
+    assert len(res.controls) == steps
+    assert res.time_s == pytest.approx(steps * DT)
+    assert res.states[-1, 0] >= 5.75 > res.states[-2, 0]
+    assert res.min_obstacle_distance_m < corridor.resolution / 2  # collisions are decided per cell
 
 
 def test_circling_times_out_with_truncated_replans(corridor):
@@ -105,12 +106,12 @@ def test_replan_count_is_ceil_of_steps(corridor, replan_steps):
 
 @pytest.mark.parametrize("y0", [0.5, 0.51, 0.733])
 def test_min_obstacle_distance_beside_a_wall(corridor, y0):
-    # the floor wall's cell centres lie at y = 0.025: distance y0 - 0.025, less the 0.18 m dilation
+    # the floor wall's face lies at y = 0.05: distance y0 - 0.05, less the 0.18 m dilation
     task = Task("c-4", "corridor", (1.0, y0, 0.0), (4.0, y0))
     res = run_episode(Constant(0.6, 0.0), corridor, task)
     assert res.outcome == "success"
     np.testing.assert_allclose(res.states[:, 1], y0)
-    assert res.min_obstacle_distance_m == pytest.approx(y0 - 0.025 - 0.18, abs=1e-9)
+    assert res.min_obstacle_distance_m == pytest.approx(y0 - 0.05 - 0.18, abs=1e-9)
 
 
 def test_pursuit_through_a_door_and_a_start_at_the_goal(two_rooms):

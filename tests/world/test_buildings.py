@@ -25,18 +25,15 @@ def depot_copy(tmp_path):
 
 @pytest.fixture
 def box_mesh(tmp_path):
-    outer = trimesh.creation.box(extents=(4.0, 3.0, 2.0))
-    outer.apply_translation((2.012, 1.512, 1.0))
-    inner = trimesh.creation.box(extents=(3.6, 2.6, 2.2))
-    inner.apply_translation((2.012, 1.512, 1.1))
-    room = outer.difference(inner) if trimesh.boolean.engines_available else None
-    walls = [trimesh.creation.box(extents=e) for e in [(4, 0.2, 2), (4, 0.2, 2), (0.2, 3, 2), (0.2, 3, 2)]]
-    for wall, centre in zip(walls, [(2, 0.1, 1), (2, 2.9, 1), (0.1, 1.5, 1), (3.9, 1.5, 1)]):
+    """A 4 x 3 m room of four 2 m walls, saved as GLB under tmp_path/meshes."""
+    sizes = [(4, 0.2, 2), (4, 0.2, 2), (0.2, 3, 2), (0.2, 3, 2)]
+    centres = [(2, 0.1, 1), (2, 2.9, 1), (0.1, 1.5, 1), (3.9, 1.5, 1)]
+    walls = [trimesh.creation.box(extents=s) for s in sizes]
+    for wall, centre in zip(walls, centres):
         wall.apply_translation(np.add(centre, (0.012, 0.012, 0)))
-    mesh = room if room is not None else trimesh.util.concatenate(walls)
     path = tmp_path / "meshes" / "box_room.glb"
     path.parent.mkdir()
-    mesh.export(path)
+    trimesh.util.concatenate(walls).export(path)
     return path
 
 

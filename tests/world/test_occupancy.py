@@ -37,15 +37,15 @@ def test_cells_centres_and_extent():
 
 
 def test_signed_distance_next_to_a_straight_wall():
-    occ = np.zeros((40, 40), bool)
-    occ[:, 10] = True  # wall face towards +x at x = 0.55
+    occ = np.zeros((80, 80), bool)
+    occ[:, 10] = True  # wall face towards +x at x = 0.55; the grid edges are walls too
     m = OccupancyMap(occ, RES, robot_radius=0.18)
     xs, _ = m.cell_centers()
-    for ix in (14, 16, 20, 30, 39):
+    for ix in (14, 16, 20, 30):  # nearer this wall than any grid edge
         expected = (xs[ix] - 0.55) - 0.18
-        assert abs(m.signed_distance[20, ix] - expected) <= RES / 2 + 1e-9
-    assert m.signed_distance[20, 10] < -0.18  # inside the wall
-    assert not m.free[:, 7:14].any() and m.free[:, 14:].all()
+        assert abs(m.signed_distance[40, ix] - expected) <= RES / 2 + 1e-9
+    assert m.signed_distance[40, 10] < -0.18  # inside the wall
+    assert not m.free[:, 7:15].any() and m.free[10:70, 15:70].all()  # 0.725 - 0.55 < 0.18
     point = np.array([[1.0, 1.0]])
     assert abs(m.distance_to_obstacles(point)[0] - (1.0 - 0.55 - 0.18)) <= RES / 2 + 1e-9
 
@@ -55,7 +55,7 @@ def test_unknown_cells_are_obstacles():
     unknown = np.zeros((20, 20), bool)
     unknown[:, :5] = True
     m = OccupancyMap(occ, RES, robot_radius=0.1, unknown=unknown)
-    assert not m.free[:, :7].any() and m.free[:, 8:].all()
+    assert not m.free[:, :7].any() and m.free[3:17, 8:17].all()  # grid edges are walls
     assert m.signed_distance[0, 2] < 0
 
 
@@ -79,11 +79,12 @@ def test_geodesic_around_a_thin_wall_end_is_two_segments():
 def test_geodesic_around_a_dilated_wall_end_hugs_the_disc():
     m = wall_map(robot_radius=0.18)
     start, goal = (2.025, 1.0), (1.025, 1.0)
-    # the dilated wall ends in a disc of radius 0.18 about the last wall cell's centre
-    expected = around_disc(goal, start, (1.525, 1.975), 0.18)
-    assert 2.6 < expected < 2.63
+    # the dilated wall ends in a disc of radius 0.18 about the last wall cell (half a cell wide)
+    expected = around_disc(goal, start, (1.525, 1.975), 0.18 + RES / 2)
+    assert 2.67 < expected < 2.69
     got = m.geodesic_at(goal, np.array([start]))[0]
-    assert expected - 0.03 <= got <= expected + 0.12
+    # fast marching on the masked grid reads up to 5% long around a corner (a known weakness)
+    assert expected - 0.03 <= got <= 1.05 * expected
 
 
 def test_geodesic_is_infinite_where_cut_off():
@@ -117,4 +118,11 @@ def test_free_space_of_a_doorway_is_one_component():
     occ[15:27, 20] = False  # 0.6 m door
     m = OccupancyMap(occ, RES, robot_radius=0.18)
     assert ndimage.label(m.free)[1] == 1
-    assert m.free[18:24, 20].all() and not m.free[15:18, 20].any()
+    assert m.free[19:23, 20].all() and not m.free[15:19, 20].any()  # 0.6 - 2 * 0.18 = 0.24 m
+
+
+def test_the_grid_edge_counts_as_a_wall():
+    m = OccupancyMap(np.zeros((20, 20), bool), RES, robot_radius=0.18)
+    xs, _ = m.cell_centers()
+    assert abs(m.signed_distance[10, 0] - (xs[0] - 0.0 - 0.18)) < 1e-9
+    assert not m.free[10, 0] and m.free[10, 10]

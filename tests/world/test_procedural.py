@@ -60,7 +60,7 @@ def test_labels_mark_walls_rooms_and_furniture(plans):
 def test_every_room_is_reachable_from_every_other(plans):
     for spec, occ, rooms in plans:
         free = OccupancyMap(occ, RES, robot_radius=0.18).free
-        components, count = ndimage.label(free)
+        _, count = ndimage.label(free)
         assert count == 1, spec
         assert set(np.unique(rooms[free])) == set(range(rooms.max() + 1)), spec
 

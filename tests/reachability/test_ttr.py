@@ -1,0 +1,91 @@
+"""TTR against open-space analytic times, invariants, and a wall with a door (geodesic reference)."""
+
+import numpy as np
+import pytest
+
+from pipelines.dynamics import CarLimits, Disturbance
+from pipelines.reachability import StateGrid, solve_ttr
+from pipelines.world.occupancy import OccupancyMap
+from tests.reachability.conftest import GOAL, RADIUS
+
+LIM = CarLimits()
+
+
+def _facing_goal(distances, v):
+    """States east of the goal at the given distances, heading west (at the goal) with speed v."""
+    return np.array([[GOAL[0] + d, GOAL[1], v, -np.pi] for d in distances])
+
+
+@pytest.mark.parametrize("name, d_xy", [("none", 0.0), ("dist", Disturbance().xy)])
+def test_open_space_full_speed_matches_straight_line(open_ttr, name, d_xy):
+    dist = np.array([2.0, 3.0, 4.0])
+    got = open_ttr[name].interpolate(_facing_goal(dist, LIM.v_max))
+    want = (dist - RADIUS) / (LIM.v_max - d_xy)
+    assert np.allclose(got, want, rtol=0.03)
+
+
+@pytest.mark.parametrize("name, d_xy", [("none", 0.0), ("dist", Disturbance().xy)])
+def test_open_space_from_standstill_accelerates_then_cruises(open_ttr, name, d_xy):
+    dist = np.array([2.5, 3.0, 4.0])
+    t_acc = LIM.v_max / LIM.a_max
+    covered = 0.5 * LIM.a_max * t_acc**2 - d_xy * t_acc  # net distance while accelerating
+    want = t_acc + (dist - RADIUS - covered) / (LIM.v_max - d_xy)
+    got = open_ttr[name].interpolate(_facing_goal(dist, 0.0))
+    assert np.allclose(got, want, rtol=0.03)
+
+
+def test_zero_in_goal_and_bounded_below_by_straight_line(open_grid, open_ttr):
+    xs, ys = open_grid.xy_nodes()
+    dist = np.hypot(xs - GOAL[0], ys - GOAL[1])
+    for name, d_xy in (("none", 0.0), ("dist", Disturbance().xy)):
+        values = open_ttr[name].values
+        assert np.all(values[dist <= RADIUS] == 0.0)
+        lower = np.maximum(dist - RADIUS, 0.0) / (LIM.v_max + d_xy)
+        assert np.all(values >= 0.97 * lower[:, :, None, None] - 1e-6)
+
+
+def test_disturbance_never_lowers_ttr(open_ttr):
+    assert np.all(open_ttr["dist"].values >= open_ttr["none"].values - 0.02)
+    assert open_ttr["dist"].values.mean() > open_ttr["none"].values.mean()
+
+
+def test_turning_around_costs_more_than_facing(open_ttr):
+    far = GOAL[0] + 3.0
+    facing, away = open_ttr["none"].interpolate([[far, GOAL[1], 0.6, -np.pi], [far, GOAL[1], 0.6, 0.0]])
+    assert away > facing + 2.0  # a U-turn at 1.1 rad/s and re-acceleration
+
+
+def test_goal_outside_or_in_obstacle_raises(open_grid):
+    free = np.ones(open_grid.shape[:2], bool)
+    with pytest.raises(ValueError, match="outside the grid"):
+        solve_ttr(open_grid, free, (7.0, 1.0), 0.3)
+    free[5:12, 10:20] = False
+    with pytest.raises(ValueError, match="inside an obstacle"):
+        solve_ttr(open_grid, free, (0.8, 1.5), 0.3)
+
+
+def _door_world():
+    """8 m x 5 m: a 0.4 m wall at x = 4 with a 1 m door at y in [3.5, 4.5]; goal in the west room."""
+    h = 0.1
+    grid = StateGrid((0.0, 0.0, 0.0, -np.pi), (8.0, 5.0, 0.6, np.pi), (81, 51, 7, 16))
+    xs, ys = grid.xy_nodes()
+    wall = (np.abs(xs - 4.0) <= 0.2) & ~((ys >= 3.5) & (ys <= 4.5))
+    omap = OccupancyMap(wall.T.copy(), h, origin=(-h / 2, -h / 2), robot_radius=0.0)
+    return grid, ~wall, omap
+
+
+def test_wall_with_door_routes_through_the_door():
+    grid, free, omap = _door_world()
+    goal = (2.0, 1.0)
+    vf = solve_ttr(grid, free, goal, 0.3)
+    geo = omap.geodesic_distance(goal).T  # [ix, iy] like the grid
+    xs, ys = grid.xy_nodes()
+    far = (xs >= 5.0) & (xs <= 7.0) & (ys >= 0.5) & (ys <= 2.0)
+    best = vf.values.min(axis=(2, 3))[far]  # best speed and heading at each far node
+    d = Disturbance().xy
+    straight = (np.hypot(xs - goal[0], ys - goal[1])[far] - 0.3) / (LIM.v_max - d)
+    through = (geo[far] - 0.3) / (LIM.v_max - d)
+    assert np.all(best < 100.0)
+    assert np.all(best >= (geo[far] - 0.3) / (LIM.v_max + d) * 0.97)
+    assert np.all(best > 1.3 * straight)
+    assert np.all(np.abs(best / through - 1.0) < 0.15)

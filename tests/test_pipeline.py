@@ -1,0 +1,147 @@
+"""End to end: all four stages on a tiny config, a second run that skips, and kills that resume."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+TINY = Path(__file__).parent / "data" / "tiny.yaml"
+STAGES = ("compute-values", "generate", "train", "evaluate")
+
+
+def reachnav(workspace, *args, check=True, **kwargs):
+    """Run the CLI in a fresh process, as a user would."""
+    cmd = [sys.executable, "-m", "reachnav_cli.main", "--config", str(TINY), "--workspace",
+           str(workspace), "--quiet", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kwargs)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def array_digests(root: Path) -> dict:
+    """sha256 of every zarr array's contents under a stage folder, by path (timings excluded)."""
+    out = {}
+    for meta in sorted(root.rglob("zarr.json")):
+        node = zarr.open(str(meta.parent), mode="r")
+        if isinstance(node, zarr.Array):
+            out[str(meta.parent.relative_to(root))] = hashlib.sha256(
+                np.ascontiguousarray(node[...]).tobytes()).hexdigest()
+    return out
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A workspace where the whole pipeline ran once, stage by stage."""
+    ws = tmp_path_factory.mktemp("ws")
+    outputs = {stage: reachnav(ws, "--workers", "2" if stage != "train" else "1", stage).stdout
+               for stage in STAGES}
+    return ws, outputs
+
+
+def test_all_stages_produce_their_artifacts(finished):
+    ws, outputs = finished
+    for stage, count in zip(STAGES, (1, 1, 2, 1)):
+        keys = [p for p in (ws / stage).iterdir() if p.is_dir()]
+        assert len(keys) == count
+        for key in keys:
+            manifest = json.loads((key / "manifest.json").read_text())
+            assert manifest["stage"] == stage and manifest["config"]["camera"]["width"] == 32
+    values = next((ws / "compute-values").iterdir())
+    assert any(values.glob("units/ttc-*/values.zarr")) and any(values.glob("units/ttr-*/values.zarr"))
+    data = next((ws / "generate").iterdir())
+    episodes = [json.loads(line) for line in (data / "episodes.jsonl").read_text().splitlines()]
+    assert episodes and all(e["outcome"] in ("success", "collision", "timeout") for e in episodes)
+    for model in (ws / "train").iterdir():
+        if model.is_dir():
+            assert (model / "model.pt").is_file() and (model / "metrics.jsonl").is_file()
+    report = next(p for p in (ws / "evaluate").iterdir() if p.is_dir()) / "report.md"
+    assert "WayPtNav-ReachabilityCost" in report.read_text()
+    assert "report:" in outputs["evaluate"]
+
+
+def test_a_second_run_skips_every_stage(finished):
+    ws, _ = finished
+    start = time.perf_counter()
+    out = reachnav(ws, "--workers", "1", "run").stdout
+    assert out.count("done already") == 5  # values, data, two models, evaluation
+    assert time.perf_counter() - start < 60
+    status = reachnav(ws, "status").stdout
+    assert "missing" not in status and "partial" not in status and status.count("done") == 5
+
+
+def kill_when(workspace, stage, ready, sig):
+    """Start a stage, send it a signal once `ready()` holds, return its exit code."""
+    cmd = [sys.executable, "-m", "reachnav_cli.main", "--config", str(TINY), "--workspace",
+           str(workspace), "--quiet", "--workers", "1", stage]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while not ready() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, f"{stage} finished before it could be interrupted"
+    proc.send_signal(sig)
+    return proc.wait(60)
+
+
+def committed(workspace, stage):
+    """How many units of a stage are committed."""
+    return lambda: len([p for p in (workspace / stage).glob("*/units/*")
+                        if not p.name.endswith(".partial")])
+
+
+def test_killed_stages_resume_to_identical_artifacts(finished, tmp_path):
+    reference, _ = finished
+    ws = tmp_path / "ws"
+    for stage in ("compute-values", "generate"):
+        code = kill_when(ws, stage, lambda: committed(ws, stage)() >= 1, signal.SIGKILL)
+        assert code == -signal.SIGKILL
+        assert not list((ws / stage).glob("*/manifest.json"))  # nothing looks finished
+        reachnav(ws, "--workers", "1", stage)
+        assert array_digests(ws / stage) == array_digests(reference / stage)
+
+
+def test_sigterm_stops_with_an_error_and_marks_nothing_done(tmp_path):
+    ws = tmp_path / "ws"
+    code = kill_when(ws, "compute-values", lambda: committed(ws, "compute-values")() >= 1,
+                     signal.SIGTERM)
+    assert code == 130
+    assert not list((ws / "compute-values").glob("*/manifest.json"))
+    reachnav(ws, "--workers", "1", "compute-values")
+    assert list((ws / "compute-values").glob("*/manifest.json"))
+
+
+def test_a_damaged_shard_is_redone(finished, tmp_path):
+    import shutil
+
+    ws = tmp_path / "ws"
+    shutil.copytree(finished[0], ws)
+    data = next(p for p in (ws / "generate").iterdir() if p.is_dir())
+    chunk = next(p for p in sorted((data / "units").rglob("*")) if p.is_file() and "image" in p.parts)
+    chunk.write_bytes(chunk.read_bytes()[:5])  # a truncated chunk
+    verify = reachnav(ws, "verify", check=False)
+    assert verify.returncode != 0 and "DAMAGED" in verify.stdout
+    train = reachnav(ws, "train", "--force", check=False)
+    assert train.returncode != 0 and "damaged shards" in train.stderr
+    out = reachnav(ws, "--workers", "1", "generate").stdout
+    assert "damaged units" in out
+    assert array_digests(ws / "generate") == array_digests(finished[0] / "generate")
+    assert reachnav(ws, "verify").returncode == 0
+
+
+def test_bad_input_is_one_clear_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train: {epoch: 3}\n")
+    proc = subprocess.run([sys.executable, "-m", "reachnav_cli.main", "--config", str(bad), "status"],
+                          capture_output=True, text=True, env={**os.environ})
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch " \
+        "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, " \
+        "epochs, augment_prob, val_fraction, split_by, seed)"
