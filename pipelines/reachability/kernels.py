@@ -26,6 +26,12 @@ def _cell(q, lo, h, n):
     return j, min(max(f - j, 0.0), 1.0)
 
 
+@numba.njit(cache=True, inline="always")
+def _norm(a, b):
+    """Length of (a, b)."""
+    return np.sqrt(a * a + b * b)
+
+
 @numba.njit(cache=True)
 def clearance_at(clear, lo, step, px, py):
     """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
@@ -101,14 +107,14 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp
     gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step, np.inf if ttc else cap)
     if ttc:
         gx, gy = -gx, -gy
-    g = np.hypot(gx, gy)
+    g = _norm(gx, gy)
     if g <= 1e-9:
         if ttc:
             gx, gy = _clearance_gradient(clear, ix, iy, step)
             gx, gy = -gx, -gy
         else:
             gx, gy = -cosp[ip], -sinp[ip]
-        g = np.hypot(gx, gy)
+        g = _norm(gx, gy)
     if g <= 1e-9:
         return 0.0, 0.0
     return gx / g, gy / g
@@ -186,7 +192,7 @@ def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed
 def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
     """True if the speed toward the nearest wall cannot be braked within the foot's clearance."""
     gx, gy = _clearance_gradient(clear, ix, iy, step)
-    g = np.hypot(gx, gy)
+    g = _norm(gx, gy)
     if g <= 1e-12:
         return False
     closing = -(vx * gx + vy * gy) / g
@@ -221,8 +227,11 @@ def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap):
                 fv = tab[iv, T_FA + ai]
                 lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
                 rest = tau + (1.0 - fv) * lo_v + fv * hi_v
-                keep = 1.0 - w_phi * _row_weight(k_self, k, fv)
-                val = rest / keep if keep > 1e-9 else cap  # a node that cannot leave itself
+                coef = w_phi * _row_weight(k_self, k, fv)
+                if coef <= 0.0:
+                    val = rest
+                else:
+                    val = rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap  # a node that cannot leave itself
                 inner = max(inner, val) if ttc else min(inner, val)
         outer = min(outer, inner) if ttc else max(outer, inner)
     return outer

@@ -113,7 +113,7 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     while it < max_iterations and change > tol:
         dirty_cur = np.zeros(grid.shape[:2], bool)
         change = kernels.sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts,
-                               signs, bool(it % 2), dirty_prev, dirty_cur, 0.1 * tol)
+                               signs, bool(it % 2), dirty_prev, dirty_cur, tol)
         dirty_prev = dirty_cur
         it += 1
     seconds = time.perf_counter() - start

@@ -127,17 +127,14 @@ def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path
         ttr = read_value_map(values_dir / "units" / f"ttr-{task['task_id']}" / "values.zarr")
         ttc = read_value_map(values_dir / "units" / f"ttc-{building.name}" / "values.zarr")
         cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=cfg.values.cap)
+    return waypoint_tracker(cfg, cost)
+
+
+def waypoint_tracker(cfg: Config, cost=None):
+    """The planner's grid, splines and LQR; without a cost it only snaps and tracks waypoints."""
     grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
                                     cfg.generate.horizon_s)
     return Expert(cost, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
-                  dt=DT, library=library)
-
-
-def waypoint_tracker(cfg: Config):
-    """The planner's grid, splines and LQR without a cost: snaps and tracks given waypoints."""
-    grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
-                                    cfg.generate.horizon_s)
-    return Expert(None, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
                   dt=DT, library=library)
 
 

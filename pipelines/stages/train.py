@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 
 from pipelines.config import Config
@@ -39,11 +41,13 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
                          "see its episodes.jsonl")
     split = _split(cfg, manifest, shards)
     start = time.perf_counter()
-    with art.lock():
+    leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
+    with art.lock() if leader else contextlib.nullcontext():
         summary = train(_spec(cfg, head, session.workers), shards, shards, manifest["normalization"],
                         art.path, progress=session.progress, split=split)
-        art.write_manifest({"head": head, "expert": expert, "model": MODEL, "summary": summary,
-                            "split": split}, cfg.to_dict(), {"generate": data.key})
+        if leader:
+            art.write_manifest({"head": head, "expert": expert, "model": MODEL, "summary": summary,
+                                "split": split}, cfg.to_dict(), {"generate": data.key})
     wall = time.perf_counter() - start
     return (f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
             f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}")
