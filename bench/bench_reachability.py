@@ -65,8 +65,8 @@ def door_room_clearance(xs, ys):
 
 def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
     """TTR by hj_reachability (WENO5, TVD-RK3): first entry time of the reach-avoid tube."""
-    import jax.numpy as jnp
     import hj_reachability as hj
+    import jax.numpy as jnp
     from flax import struct
 
     lim, dist = CarLimits(), Disturbance()

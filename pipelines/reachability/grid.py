@@ -37,8 +37,8 @@ class StateGrid:
     @classmethod
     def window(cls, x_range, y_range, resolution, v_range=(-0.1, 0.7), n_v=9, n_phi=30) -> StateGrid:
         """Grid covering a box at about `resolution` metres (nodes on both box edges)."""
-        nx = max(int(round((x_range[1] - x_range[0]) / resolution)) + 1, 2)
-        ny = max(int(round((y_range[1] - y_range[0]) / resolution)) + 1, 2)
+        nx = max(round((x_range[1] - x_range[0]) / resolution) + 1, 2)
+        ny = max(round((y_range[1] - y_range[0]) / resolution) + 1, 2)
         return cls((x_range[0], y_range[0], v_range[0], -np.pi), (x_range[1], y_range[1], v_range[1], np.pi),
                    (nx, ny, n_v, n_phi))
 

@@ -1,9 +1,13 @@
 """numba kernels: one semi-Lagrangian Gauss-Seidel update per node and the quadrant sweeps.
 
-Each node's value is tau + V(foot of a short characteristic), with the foot interpolated over the
-free corners of its cell only (obstacle nodes never enter a stencil), bang-bang controls, the
-heading disturbance over both signs, and the xy disturbance along the value gradient (the extremum
-over the disc to first order). Obstacles enter through a sub-cell clearance field along the step.
+Each node's value is tau + V(foot of a short characteristic) (tau moves the foot at most one cell
+per axis), with the foot interpolated over the free corners of its cell only (obstacle nodes never
+enter a stencil), bang-bang controls answering the heading disturbance's sign, and the xy
+disturbance along the value gradient (the extremum over the disc to first order). Obstacles enter
+through a sub-cell clearance field along the step: TTR drops steps that leave free space, TTC
+takes their hit time and, for steps that cannot brake before the wall, ghost values that reach
+zero at the sub-cell wall. Each candidate is solved for the node's own value (its weight in the
+interpolation), which makes slow states converge in one pass.
 """
 
 import numba
@@ -169,7 +173,7 @@ def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed
     The node itself is always a corner of the foot's cell; its own term is left out of the slab and
     its xy weight returned (so the update can solve for itself), or -1 when no corner is free.
     """
-    nx, ny, nv, nphi = values.shape
+    nx, ny, _, nphi = values.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
     if not _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
@@ -332,16 +336,24 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
     return change
 
 
+# Quadrants that share no heading boundary, swept together: (0, 3) then (1, 2) (see _quadrants).
+PHASES = np.array([[0, 3], [1, 2]], np.int64)
+
+
 @numba.njit(cache=True, parallel=True)
 def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
           dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
-    The four quadrants hold disjoint phi slices and run in parallel; a thread may read a
-    neighbouring slice mid-update, which only changes which (valid, upper-bound) iterate it sees.
+    An update reads headings at most one slice away, so two quadrants with no common boundary
+    run in parallel without reading each other's slices; with a change map per quadrant
+    (dirty_cur[q]), the result does not depend on thread timing.
     """
     changes = np.zeros(4)
-    for q in numba.prange(4):
-        changes[q] = _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices[q],
-                                     counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev, dirty_cur, lock_eps)
+    for phase in range(2):
+        for j in numba.prange(2):
+            q = PHASES[phase, j]
+            changes[q] = _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp,
+                                         slices[q], counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev,
+                                         dirty_cur[q], lock_eps)
     return changes.max()

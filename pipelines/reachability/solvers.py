@@ -111,10 +111,10 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     start = time.perf_counter()
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
-        dirty_cur = np.zeros(grid.shape[:2], bool)
+        dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
         change = kernels.sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts,
                                signs, bool(it % 2), dirty_prev, dirty_cur, tol)
-        dirty_prev = dirty_cur
+        dirty_prev = dirty_cur.any(axis=0)
         it += 1
     seconds = time.perf_counter() - start
     return {"iterations": it, "final_change": float(change), "seconds": seconds,

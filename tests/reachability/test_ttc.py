@@ -43,7 +43,7 @@ def test_states_that_can_stop_are_safe(wall_case):
 
 
 def test_zero_in_obstacles(wall_case):
-    grid, clearance, vf = wall_case
+    _, clearance, vf = wall_case
     assert np.all(vf.values[clearance <= 0] == 0.0)
     assert np.all((vf.values >= 0) & (vf.values <= 100.0))
 

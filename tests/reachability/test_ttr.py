@@ -92,3 +92,13 @@ def test_wall_with_door_routes_through_the_door():
     assert np.all(best > 1.3 * straight)
     ratio = best / through  # above 1 by the turns a car needs at the door
     assert np.all((ratio > 0.97) & (ratio < 1.25)) and np.median(ratio) < 1.15
+
+
+def test_parallel_sweeps_are_deterministic(open_grid):
+    import numba
+
+    free = np.ones(open_grid.shape[:2], bool)
+    free[20:23, :20] = False  # a wall, so values change in every quadrant for many iterations
+    numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+    runs = [solve_ttr(open_grid, free, GOAL, RADIUS).values for _ in range(3)]
+    assert all(np.array_equal(runs[0], r) for r in runs[1:])
