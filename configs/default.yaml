@@ -31,6 +31,7 @@ tasks:
   detour_max: 0.5
 values:
   xy_spacing: 0.1
+  ttc_spacing: 0.05     # TTC solved at 0.05 m and stored at 0.1 m, as the paper
   v_cells: 9            # 0.1 m/s over [-0.1, 0.7]; the outer two are guards
   v_lo: -0.1
   v_hi: 0.7

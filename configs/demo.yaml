@@ -10,7 +10,7 @@ buildings:
   test:
     - procedural: {seed: 101, width_m: 10, height_m: 8}
 tasks: {train_per_building: 20, test_per_building: 10, seed: 0}
-values: {xy_spacing: 0.15, v_cells: 9, v_lo: -0.1, v_hi: 0.7, phi_cells: 24, window_margin: 1.5}
+values: {xy_spacing: 0.1, ttc_spacing: 0.05, v_cells: 9, v_lo: -0.1, v_hi: 0.7, phi_cells: 24, window_margin: 1.5}
 generate: {experts: [reachability, heuristic], replan_s: 1.5, episodes_per_shard: 10}
 # lr 5e-4 instead of the paper's 1e-4: a few hundred samples need more steps per sample to learn
 train: {heads: [wayptnav, e2e], backbone: small, image_size: 64, epochs: 30, batch_size: 48, lr: 5.0e-4}

@@ -78,7 +78,8 @@ class TasksConfig:
 class ValuesConfig:
     """compute-values: the TTC map per building and a TTR map per task."""
 
-    xy_spacing: float = _f(0.1, 0.01, 1.0, "TTR/TTC grid spacing in x and y (m)")
+    xy_spacing: float = _f(0.1, 0.01, 1.0, "TTR grid spacing in x and y, and TTC's as stored (m)")
+    ttc_spacing: float = _f(0.05, 0.01, 1.0, "TTC is solved at this spacing (a divisor of xy_spacing)")
     v_cells: int = _f(9, 3, 64, "speed nodes over [v_lo, v_hi]")
     v_lo: float = _f(-0.1, -1.0, 0.0)
     v_hi: float = _f(0.7, 0.1, 10.0)

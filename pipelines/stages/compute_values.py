@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -127,12 +128,14 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     dist = common.Disturbance.none() if variant == "nodstb" else common.Disturbance(
         rcfg.disturbance_xy, rcfg.disturbance_phi)
     grid = value_grid(building.map, vcfg, None if task is None else task)
-    xy = np.stack(grid.xy_nodes(), axis=-1)
-    free = building.map.is_free(xy)
-    clearance = building.map.distance_to_obstacles(xy)
-    if task is None:
-        vf = solve_ttc(grid, free, limits, dist, vcfg.cap, clearance=clearance)
+    if task is None:  # solved finer, stored on the TTR lattice (as the paper's code did)
+        factor = ttc_factor(vcfg)
+        fine = value_grid(building.map, dataclasses.replace(vcfg, xy_spacing=vcfg.ttc_spacing), None)
+        free, clearance = _obstacles(building.map, fine)
+        vf = solve_ttc(fine, free, limits, dist, vcfg.cap, clearance=clearance)
+        vf = subsample(vf, factor, grid)
     else:
+        free, clearance = _obstacles(building.map, grid)
         vf = solve_ttr(grid, free, task["goal"], vcfg.goal_radius, limits, dist, vcfg.cap,
                        clearance=clearance)
     kind = "ttc" if task is None else "ttr"
@@ -143,6 +146,30 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
         s = task["start"]
         result["start_ttr"] = float(vf.interpolate(np.array([[s[0], s[1], 0.0, s[2]]]))[0])
     return result
+
+
+def _obstacles(occ, grid):
+    """Free (x, y) nodes of a grid and their signed distance to the dilated obstacles."""
+    xy = np.stack(grid.xy_nodes(), axis=-1)
+    return occ.is_free(xy), occ.distance_to_obstacles(xy)
+
+
+def ttc_factor(vcfg) -> int:
+    """How many TTC solve cells make one stored cell; the spacings must divide evenly."""
+    factor = vcfg.xy_spacing / vcfg.ttc_spacing
+    if abs(factor - round(factor)) > 1e-6 or factor < 1 - 1e-6:
+        raise ConfigError(f"values.ttc_spacing {vcfg.ttc_spacing} must divide values.xy_spacing "
+                          f"{vcfg.xy_spacing}")
+    return int(round(factor))
+
+
+def subsample(vf, factor: int, grid):
+    """A value function on every factor-th x, y node (same origin, speed and heading axes)."""
+    from pipelines.reachability import ValueFunction
+
+    nx, ny = grid.shape[:2]
+    values = np.ascontiguousarray(vf.values[::factor, ::factor][:nx, :ny])
+    return ValueFunction(grid, values, vf.cap, {**vf.stats, "solved_shape": list(vf.values.shape)})
 
 
 def value_grid(occ, vcfg, task: dict | None):
