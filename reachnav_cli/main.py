@@ -49,9 +49,12 @@ def _fail(message: str, code: int = 2):
               show_default=True, help="Where artifacts live.")
 @click.option("--workers", type=int, default=min(2, os.cpu_count() or 1), show_default=True,
               help="Local worker processes.")
+@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead of "
+                   "sampling (the same as --set tasks.file=FILE).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 @click.pass_context
-def cli(ctx, config_path, overrides, workspace, workers, quiet):
+def cli(ctx, config_path, overrides, workspace, workers, tasks_file, quiet):
     """reachnav: visual navigation supervision from Hamilton-Jacobi reachability.
 
     Stages, each resumable and cached by a content hash of its config:
@@ -60,6 +63,8 @@ def cli(ctx, config_path, overrides, workspace, workers, quiet):
     from pipelines.config import ConfigError, load_config
 
     signal.signal(signal.SIGTERM, _terminate)
+    if tasks_file:
+        overrides += (f"tasks.file={Path(tasks_file).resolve()}",)
     try:
         config = load_config(config_path, list(overrides))
     except ConfigError as err:
@@ -96,12 +101,10 @@ SCHEDULER = click.option("--scheduler", default=None, metavar="ADDRESS",
 @cli.command("compute-values")
 @FORCE
 @SCHEDULER
-@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True), default=None,
-              help="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead of sampling.")
 @click.pass_obj
-def compute_values(session, force, scheduler, tasks_file):
+def compute_values(session, force, scheduler):
     """Solve the TTC map of each building and a TTR map per navigation task."""
-    _stage("compute-values", session, force, scheduler, tasks_file=tasks_file)
+    _stage("compute-values", session, force, scheduler)
 
 
 @cli.command()

@@ -145,3 +145,38 @@ def test_bad_input_is_one_clear_line(tmp_path):
     assert proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch " \
         "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, " \
         "epochs, augment_prob, val_fraction, split_by, seed)"
+
+
+def test_a_dask_cluster_makes_the_same_artifacts(finished, tmp_path):
+    from distributed import LocalCluster
+
+    ws = tmp_path / "ws"
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        for stage in ("compute-values", "generate"):
+            reachnav(ws, stage, "--scheduler", cluster.scheduler_address)
+            assert array_digests(ws / stage) == array_digests(finished[0] / stage)
+    assert sorted(p.name for p in (ws / "generate").iterdir() if p.is_dir()) == sorted(
+        p.name for p in (finished[0] / "generate").iterdir() if p.is_dir())  # same keys
+
+
+def test_a_model_of_the_wrong_kind_or_format_fails_clearly(finished, tmp_path):
+    from pipelines.stages.evaluate import load_model
+    from pipelines.store import StoreError
+
+    models = {json.loads((p / "manifest.json").read_text())["head"]: p / "model.pt"
+              for p in (finished[0] / "train").iterdir() if p.is_dir()}
+    with pytest.raises(StoreError, match="a wayptnav model, but the agent needs a e2e model"):
+        load_model(str(models["wayptnav"]), "e2e")
+    bogus = tmp_path / "model.pt"
+    bogus.write_bytes(b"not a model")
+    with pytest.raises(StoreError, match="not a reachnav model export"):
+        load_model(str(bogus), "wayptnav")
+
+
+def test_an_unwritable_workspace_is_one_clear_line(tmp_path):
+    blocker = tmp_path / "ws"
+    blocker.write_text("a file where the workspace should be")
+    proc = reachnav(blocker, "compute-values", check=False)
+    assert proc.returncode != 0
+    assert "cannot write the workspace" in proc.stderr and len(proc.stderr.splitlines()) == 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 from pathlib import Path
 
@@ -58,6 +59,11 @@ def fingerprints(cfg: Config) -> dict:
 
     prints = {f"{split}:{i}": building_fingerprint(e, cfg.base_dir)
               for i, (split, e) in enumerate(building_entries(cfg))}
+    if cfg.tasks.file:
+        path = Path(cfg.base_dir) / cfg.tasks.file
+        if not path.is_file():
+            raise ConfigError(f"{cfg.source}: tasks.file: {path} not found")
+        prints["tasks.file"] = hashlib.sha256(path.read_bytes()).hexdigest()
     return prints
 
 

@@ -18,11 +18,9 @@ from pipelines.store import TASKS, Artifact, Store, write_json_atomic
 VALUES = "values.zarr"
 
 
-def run(session, force: bool = False, tasks_file: str | None = None):
+def run(session, force: bool = False):
     """Compute every value-map variant the config needs; yields closing lines."""
     cfg = session.config
-    if tasks_file:
-        raise ConfigError("--tasks: set it in the config instead (tasks.file) so every stage agrees")
     plan = common.plan_for(session)
     for variant, art in plan.values.items():
         yield compute_variant(session, cfg, variant, art, force)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -156,7 +157,8 @@ def load_model(path: str, kind: str):
 
         try:
             _MODELS[path] = load_exported(path)
-        except (ValueError, KeyError, RuntimeError) as err:
+        except (ValueError, KeyError, TypeError, RuntimeError, EOFError,
+                pickle.UnpicklingError) as err:
             raise StoreError(f"{path}: not a reachnav model export ({err})") from None
     net = _MODELS[path]
     if net.config.head != kind:
