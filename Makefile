@@ -28,6 +28,8 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 bench: install
+	# the bench extra brings hj_reachability (JAX on the CPU), the second method the solver is compared with
+	$(BIN)/pip install -q -e '.[dev,dask,bench]'
 	$(BIN)/python bench/run_all.py
 
 lint: install

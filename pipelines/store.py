@@ -17,6 +17,7 @@ from typing import Iterator
 MANIFEST = "manifest.json"
 PARTIAL = ".partial"
 LOCK = ".lock"
+LOCKS = ".locks"
 UNITS = "units"
 TASKS = "tasks.json"
 EPISODES = "episodes.jsonl"
@@ -144,8 +145,8 @@ class Artifact:
     @contextlib.contextmanager
     def lock(self, wait_s: float = 0.0) -> Iterator[None]:
         """Exclusive lock on this artifact across processes; fails clearly when another holds it."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        lock_path = self.path.parent / f"{self.key}{LOCK}"
+        lock_path = self.root / LOCKS / f"{self.stage}-{self.key}{LOCK}"
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
         with open(lock_path, "a+") as fh:
             deadline = time.monotonic() + wait_s
             while True:

@@ -175,8 +175,8 @@ def test_a_model_of_the_wrong_kind_or_format_fails_clearly(finished, tmp_path):
 
 
 def test_an_unwritable_workspace_is_one_clear_line(tmp_path):
-    blocker = tmp_path / "ws"
-    blocker.write_text("a file where the workspace should be")
-    proc = reachnav(blocker, "compute-values", check=False)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file where the workspace's parent folder should be")
+    proc = reachnav(blocker / "ws", "compute-values", check=False)
     assert proc.returncode != 0
     assert "cannot write the workspace" in proc.stderr and len(proc.stderr.splitlines()) == 1
