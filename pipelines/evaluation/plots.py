@@ -95,14 +95,15 @@ def _task_records(doc: Mapping, task_id, agents: Sequence[str]) -> dict[str, dic
 
 
 def _draw_map(ax, map_image: np.ndarray, extent: Sequence[float]):
-    """Occupancy (bool/float, [iy, ix], row 0 at y_min; occupied dark) or an RGB picture."""
+    """Occupancy (bool/float, [iy, ix], row 0 at y_min; occupied dark) or an RGB picture (y up, as
+    `world.pictures.occupancy_picture` draws it: row 0 at y_max)."""
     img = np.asarray(map_image)
     ax.set_facecolor("0.8")  # beyond the map
     if img.ndim == 2:
         ax.imshow(img.astype(float), cmap="gray_r", vmin=0, vmax=1.5, origin="lower",
                   extent=extent, interpolation="nearest")
     else:
-        ax.imshow(img, origin="lower", extent=extent, interpolation="nearest")
+        ax.imshow(img, origin="upper", extent=extent, interpolation="nearest")
 
 
 def _draw_task(ax, records: Mapping[str, dict], colors: Mapping, margin: float):
