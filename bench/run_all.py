@@ -1,8 +1,8 @@
-"""`make bench`: run every bench/bench_*.py in turn; each prints its own figures."""
+"""`make bench`: run every bench/bench_*.py in turn, each in a fresh process printing its figures."""
 
 import os
 import platform
-import runpy
+import subprocess
 import sys
 from pathlib import Path
 
@@ -17,7 +17,9 @@ def main() -> None:
           f"Python {platform.python_version()}")
     for name in names:
         print(f"\n== {name} ==", flush=True)
-        runpy.run_path(str(here / f"bench_{name}.py"), run_name="__main__")
+        # each in its own process: JAX's threads (reachability) and torch's fork (training) clash
+        subprocess.run([sys.executable, str(here / f"bench_{name}.py")], check=True,
+                       env={**os.environ, "PYTHONPATH": str(here.parent)})
 
 
 if __name__ == "__main__":

@@ -65,6 +65,10 @@ def test_all_stages_produce_their_artifacts(finished):
             assert (model / "model.pt").is_file() and (model / "metrics.jsonl").is_file()
     report = next(p for p in (ws / "evaluate").iterdir() if p.is_dir()) / "report.md"
     assert "WayPtNav-ReachabilityCost" in report.read_text()
+    for picture in ("difficulty.png", "frequency.png", "trajectories-procedural-2.png"):
+        assert (report.parent / "pictures" / picture).stat().st_size > 0
+    metrics = json.loads((report.parent / "metrics.json").read_text())
+    assert metrics["sweep"]["frequencies_hz"] == [1.0, 4.0]
     assert "report:" in outputs["evaluate"]
 
 

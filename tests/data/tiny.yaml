@@ -12,4 +12,5 @@ train: {heads: [wayptnav, e2e], image_size: 32, epochs: 1, batch_size: 8, augmen
 evaluate:
   agents: [wayptnav-reachability, e2e-reachability, expert-reachability]
   episode_s: 20.0
+  sweep_hz: [1.0]
   plot_tasks: 2
