@@ -9,10 +9,10 @@ import json
 import os
 import shutil
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Iterator
 
 MANIFEST = "manifest.json"
 PARTIAL = ".partial"

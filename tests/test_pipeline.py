@@ -105,7 +105,7 @@ def test_killed_stages_resume_to_identical_artifacts(finished, tmp_path):
     reference, _ = finished
     ws = tmp_path / "ws"
     for stage in ("compute-values", "generate"):
-        code = kill_when(ws, stage, lambda: committed(ws, stage)() >= 1, signal.SIGKILL)
+        code = kill_when(ws, stage, lambda s=stage: committed(ws, s)() >= 1, signal.SIGKILL)
         assert code == -signal.SIGKILL
         assert not list((ws / stage).glob("*/manifest.json"))  # nothing looks finished
         reachnav(ws, "--workers", "1", stage)

@@ -26,7 +26,7 @@ class StateGrid:
             raise ValueError(f"StateGrid: lo, hi and shape need 4 entries (x, y, v, phi), got {lo}, {hi}, {shape}")
         if min(shape[:2]) < 2 or shape[2] < 3 or shape[3] < 3:
             raise ValueError(f"StateGrid: need >= 2 x and y nodes, >= 3 v nodes and >= 3 phi cells, got {shape}")
-        if any(h <= l for l, h in zip(lo[:3], hi[:3])):
+        if any(b <= a for a, b in zip(lo[:3], hi[:3])):
             raise ValueError(f"StateGrid: hi must exceed lo on x, y, v; got lo={lo[:3]}, hi={hi[:3]}")
         if abs(hi[3] - lo[3] - 2 * np.pi) > 1e-6:
             raise ValueError(f"StateGrid: the phi axis must span 2 pi (lo=-pi, hi=pi), got [{lo[3]}, {hi[3]})")

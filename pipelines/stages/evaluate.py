@@ -188,8 +188,11 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit]) -> dict:
 
 def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
     """Plots from metrics.json only, and the report that puts them together."""
-    from pipelines.evaluation.plots import (plot_success_by_difficulty, plot_success_vs_frequency,
-                                            plot_trajectories)
+    from pipelines.evaluation.plots import (
+        plot_success_by_difficulty,
+        plot_success_vs_frequency,
+        plot_trajectories,
+    )
     from pipelines.evaluation.report import write_report
     from pipelines.world.pictures import occupancy_picture
 

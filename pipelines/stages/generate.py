@@ -14,7 +14,6 @@ from pipelines.config import Config
 from pipelines.dynamics import DT
 from pipelines.planning.expert import Expert
 from pipelines.stages import common
-from pipelines.stages.compute_values import value_map_path
 from pipelines.stages.plan import EXPERT_VARIANT
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import EPISODES, Artifact
@@ -88,7 +87,8 @@ def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -
 def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config,
                seed) -> dict:
     """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
-    from pipelines.config import _build, Config as ConfigCls
+    from pipelines.config import Config as ConfigCls
+    from pipelines.config import _build
     from pipelines.datasets import normalization_stats, write_shard
 
     cfg = _build(ConfigCls, config, "", Path("<artifact config>"))

@@ -11,7 +11,6 @@ from scipy import ndimage
 
 from pipelines.dynamics import ROBOT_RADIUS
 
-
 GEODESIC_CACHE = 8  # goals whose distance fields a map keeps (a worker visits many tasks)
 
 

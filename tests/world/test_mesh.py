@@ -9,7 +9,7 @@ from pipelines.world.mesh import load_mesh_building
 from pipelines.world.occupancy import MapError
 
 # Every face sits 12 mm off the 5 cm cell boundaries, so it has one unambiguous cell.
-O = 0.012
+O = 0.012  # noqa: E741 (the offset reads as a coordinate in the vertex tables below)
 
 
 def box(lo, hi):
