@@ -158,6 +158,11 @@ class Config:
         data.pop("source")
         return data
 
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "<artifact config>") -> Config:
+        """A config from its resolved plain-data form (as written into artifacts), validated."""
+        return _build(cls, data, "", Path(where))
+
     @property
     def base_dir(self) -> Path:
         """Relative paths in the config resolve against the config file's folder."""

@@ -431,18 +431,8 @@ def _train(
             if step >= total:
                 break
             if step % spec.checkpoint_every == 0 and step % spe != 0:
-                _save(
-                    out_dir,
-                    spec,
-                    config,
-                    net,
-                    opt,
-                    gen,
-                    device,
-                    d,
-                    {**pos, "step": step, "epoch": epoch},
-                    history,
-                )
+                where = {**pos, "step": step, "epoch": epoch}
+                _save(out_dir, spec, config, net, opt, gen, device, d, where, history)
         val = _validate(net, val_ds, spec, device, d)
         row = {
             "epoch": epoch + 1 if step % spe == 0 else round(step / spe, 3),
@@ -456,18 +446,8 @@ def _train(
         pos.update(loss_sum=0.0, loss_steps=0)
         if d.rank == 0:
             _write_metrics(out_dir, history)
-        _save(
-            out_dir,
-            spec,
-            config,
-            net,
-            opt,
-            gen,
-            device,
-            d,
-            {**pos, "step": step, "epoch": epoch + 1},
-            history,
-        )
+        where = {**pos, "step": step, "epoch": epoch + 1}
+        _save(out_dir, spec, config, net, opt, gen, device, d, where, history)
         if step >= total:
             break
     bar.close()

@@ -13,7 +13,7 @@ import zarr
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import TASKS, Artifact, Store, write_json_atomic
+from pipelines.store import TASKS, Artifact, write_json_atomic
 
 VALUES = "values.zarr"
 
@@ -259,11 +259,3 @@ def _pictures(art: Artifact, tasks, buildings, cfg) -> list[str]:
         value_slices(b.map, ttr, ttc, task, png)
         names.append(str(png.relative_to(art.path)))
     return names
-
-
-def load_values(store: Store, art: Artifact):
-    """(manifest, ttr(task_id), ttc(building)) accessors for a done compute-values artifact."""
-    manifest = common.require(art, "the value maps", "reachnav compute-values")
-    return (manifest,
-            lambda task_id: read_value_map(value_map_path(art, f"ttr-{task_id}")),
-            lambda building: read_value_map(value_map_path(art, f"ttc-{building}")))

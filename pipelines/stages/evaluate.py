@@ -109,12 +109,10 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
 
 def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir) -> dict:
     """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
-    from pipelines.config import Config as ConfigCls
-    from pipelines.config import _build
     from pipelines.simulation.episode import run_episode
     from pipelines.simulation.tasks import Task
 
-    cfg = _build(ConfigCls, config, "", Path("<artifact config>"))
+    cfg = Config.from_dict(config)
     steps = max(1, int(round(1.0 / (hz * DT))))
     episodes = []
     for task in tasks:

@@ -87,11 +87,9 @@ def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -
 def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config,
                seed) -> dict:
     """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
-    from pipelines.config import Config as ConfigCls
-    from pipelines.config import _build
     from pipelines.datasets import normalization_stats, write_shard
 
-    cfg = _build(ConfigCls, config, "", Path("<artifact config>"))
+    cfg = Config.from_dict(config)
     rows, episodes, trajectories = [], [], {}
     for offset, task in enumerate(tasks):
         episode_id = first_episode + offset

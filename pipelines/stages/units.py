@@ -151,8 +151,3 @@ def _dispatch_dask(fn, artifact, todo, scheduler):
         except BaseException:
             client.cancel(list(futures))
             raise
-
-
-def unit_paths(artifact: Artifact, names: list[str]) -> list[Path]:
-    """Folders of committed units, in the given order."""
-    return [artifact.unit_path(name) for name in names]
