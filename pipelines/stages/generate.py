@@ -28,6 +28,42 @@ def run(session, force: bool = False):
     for expert, art in plan.generate.items():
         values = plan.values[EXPERT_VARIANT[expert]]
         yield generate_dataset(session, expert, art, values, plan.values["dstb"], force)
+    if len(plan.generate) > 1:
+        yield f"experts side by side: {compare_experts(session.config, plan.generate)}"
+
+
+def compare_experts(cfg: Config, datasets: dict[str, Artifact], n_tasks: int = 6) -> Path:
+    """The same training tasks driven by every expert, over the first building's map."""
+    from pipelines.evaluation.metrics import metrics_document
+    from pipelines.evaluation.plots import plot_trajectories
+    from pipelines.world.pictures import occupancy_picture
+
+    records = {f"expert-{e}": _episode_records(art) for e, art in datasets.items()}
+    first = next(iter(records.values()))
+    building = first[0]["task"]["building"]
+    ids = [r["task"]["task_id"] for r in first if r["task"]["building"] == building][:n_tasks]
+    occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
+    doc = metrics_document({a: [r for r in rs if r["task"]["task_id"] in ids]
+                            for a, rs in records.items()})
+    root = next(iter(datasets.values())).path.parent
+    name = "compare-" + "-".join(a.key for a in datasets.values()) + ".png"
+    return plot_trajectories(doc, ids, occupancy_picture(occ), occ.extent, root / name)
+
+
+def _episode_records(art: Artifact) -> list[dict]:
+    """Episodes of a finished dataset as the metrics' episode records (with their states)."""
+    trajs = {}
+    for name in art.manifest()["units"]:
+        trajs.update(load_trajectories(art, name))
+    lines = (art.path / EPISODES).read_text().splitlines()
+    return [_record(e, trajs[e["episode"]][0]) for e in map(json.loads, lines)]
+
+
+def _record(episode: dict, states: np.ndarray) -> dict:
+    """One episode summary and its states in the form metrics_document reads."""
+    return {"task": {k: episode[k] for k in ("task_id", "building", "start", "goal")},
+            "outcome": episode["outcome"], "time_s": episode["time_s"], "replans": [],
+            "states": states.tolist(), "min_obstacle_distance_m": episode["min_obstacle_distance_m"]}
 
 
 def generate_dataset(session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact,
@@ -303,12 +339,7 @@ def _pictures(art: Artifact, cfg: Config, units: list[Unit], episodes: list[dict
         trajs.update(load_trajectories(art, u.name))
     building = episodes[0]["building"]
     chosen = [e for e in sorted(episodes, key=lambda e: e["episode"]) if e["building"] == building][:6]
-    records = [{"task": {k: e[k] for k in ("task_id", "building", "start", "goal")},
-                "outcome": e["outcome"], "time_s": e["time_s"], "replans": [],
-                "states": trajs[e["episode"]][0].tolist(),
-                "min_obstacle_distance_m": e["min_obstacle_distance_m"]} for e in chosen]
-    name = f"expert-{art.key}"
-    doc = metrics_document({name: records})
+    doc = metrics_document({f"expert-{art.key}": [_record(e, trajs[e["episode"]][0]) for e in chosen]})
     occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
     out = art.path / "pictures"
     out.mkdir(exist_ok=True)

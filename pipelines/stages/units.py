@@ -104,12 +104,15 @@ def run_units(fn: Callable, artifact: Artifact, units: list[Unit], *, workers: i
             todo.append(unit)
     bar = tqdm(total=len(units), initial=report.skipped, desc=desc or artifact.stage, unit="unit",
                disable=not progress, dynamic_ncols=True)
+    start, samples = time.perf_counter(), 0
     try:
         for name, result in _dispatch(fn, artifact, todo, workers, scheduler):
             report.done += 1
             report.seconds += result.get("seconds", 0.0)
             report.results[name] = result
-            bar.set_postfix_str(name, refresh=False)
+            samples += result.get("samples", 0)
+            rate = f", {samples / (time.perf_counter() - start):.1f} samples/s" if samples else ""
+            bar.set_postfix_str(name + rate, refresh=False)
             bar.update()
     finally:
         bar.close()
