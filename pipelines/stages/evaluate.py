@@ -35,7 +35,7 @@ def run(session, force: bool = False, replot: bool = False):
         return
     skip = common.finished("evaluate", art, force)
     if skip:
-        yield skip
+        yield f"{skip}\nreport: {art.path / REPORT}"
         return
     yield evaluate_agents(session, plan, art)
 
