@@ -49,7 +49,7 @@ def finished(tmp_path_factory):
 
 def test_all_stages_produce_their_artifacts(finished):
     ws, outputs = finished
-    for stage, count in zip(STAGES, (1, 1, 2, 1)):
+    for stage, count in zip(STAGES, (1, 2, 4, 1)):
         keys = [p for p in (ws / stage).iterdir() if p.is_dir()]
         assert len(keys) == count
         for key in keys:
@@ -57,9 +57,11 @@ def test_all_stages_produce_their_artifacts(finished):
             assert manifest["stage"] == stage and manifest["config"]["camera"]["width"] == 32
     values = next((ws / "compute-values").iterdir())
     assert any(values.glob("units/ttc-*/values.zarr")) and any(values.glob("units/ttr-*/values.zarr"))
-    data = next((ws / "generate").iterdir())
-    episodes = [json.loads(line) for line in (data / "episodes.jsonl").read_text().splitlines()]
-    assert episodes and all(e["outcome"] in ("success", "collision", "timeout") for e in episodes)
+    for data in (p for p in (ws / "generate").iterdir() if p.is_dir()):
+        episodes = [json.loads(line) for line in (data / "episodes.jsonl").read_text().splitlines()]
+        assert episodes and all(e["outcome"] in ("success", "collision", "timeout") for e in episodes)
+    assert "experts side by side" in outputs["generate"]
+    assert len(list((ws / "generate").glob("compare-*.png"))) == 1
     for model in (ws / "train").iterdir():
         if model.is_dir():
             assert (model / "model.pt").is_file() and (model / "metrics.jsonl").is_file()
@@ -76,10 +78,10 @@ def test_a_second_run_skips_every_stage(finished):
     ws, _ = finished
     start = time.perf_counter()
     out = reachnav(ws, "--workers", "1", "run").stdout
-    assert out.count("done already") == 5  # values, data, two models, evaluation
+    assert out.count("done already") == 8  # values, two datasets, four models, evaluation
     assert time.perf_counter() - start < 60
     status = reachnav(ws, "status").stdout
-    assert "missing" not in status and "partial" not in status and status.count("done") == 5
+    assert "missing" not in status and "partial" not in status and status.count("done") == 8
 
 
 def kill_when(workspace, stage, ready, sig):

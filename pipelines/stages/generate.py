@@ -142,12 +142,13 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
                          "samples": len(samples["step"]) if keep else 0,
                          "waypoints": [r["waypoint"].tolist() if r["waypoint"] is not None else None
                                        for r in result.replans]})
-    columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]} if rows else \
-        empty_columns(cfg)
-    info = write_shard(out / SHARD, columns, {"buildings": sorted(entries), "expert": expert})
     np.savez_compressed(out / TRAJECTORIES, **trajectories)
+    if not rows:  # every episode failed: summaries and trajectories only, no samples
+        return {"episodes": episodes, "samples": 0, "shard": None, "stats": None}
+    columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    info = write_shard(out / SHARD, columns, {"buildings": sorted(entries), "expert": expert})
     return {"episodes": episodes, "samples": int(len(columns["step"])), "shard": info,
-            "stats": normalization_stats(columns) if rows else None}
+            "stats": normalization_stats(columns)}
 
 
 def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
@@ -248,16 +249,6 @@ def _pad(controls: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate([controls, np.repeat(controls[-1:], k - len(controls), 0)])[:k]
 
 
-def empty_columns(cfg: Config) -> dict:
-    """Zero-length columns for a shard whose episodes all failed (their summaries are still kept)."""
-    k = replan_steps(cfg.generate.replan_s)
-    h, w = cfg.camera.height, cfg.camera.width
-    return {"image": np.zeros((0, h, w, 3), np.uint8), "speed": np.zeros((0, 2), np.float32),
-            "goal": np.zeros((0, 2), np.float32), "waypoint": np.zeros((0, 3), np.float32),
-            "controls": np.zeros((0, k, 2), np.float32), "state": np.zeros((0, 4), np.float32),
-            "episode": np.zeros(0, np.int64), "step": np.zeros(0, np.int32)}
-
-
 def _summary(task: dict, result) -> dict:
     """The episodes.jsonl fields of one episode."""
     return {"task_id": task["task_id"], "building": task["building"], "start": task["start"],
@@ -278,10 +269,11 @@ def outcome_summary(episodes: list[dict]) -> dict:
 def _shard_entry(art: Artifact, name: str, result: dict) -> dict:
     """The manifest's record of one shard."""
     eps = [e["episode"] for e in result["episodes"]]
-    return {"path": str((art.unit_path(name) / SHARD).relative_to(art.path)),
+    shard = result["shard"]
+    return {"path": str((art.unit_path(name) / SHARD).relative_to(art.path)) if shard else None,
             "samples": result["samples"], "episodes": [min(eps), max(eps)],
             "buildings": sorted({e["building"] for e in result["episodes"]}),
-            "digest": result["shard"].get("digest")}
+            "digest": shard["digest"] if shard else None}
 
 
 def _merge(parts: list) -> dict | None:
