@@ -14,11 +14,12 @@ import numba
 import numpy as np
 
 # par layout (float64 array)
-V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE = range(11)
-N_PAR = 11
+V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE, REACH = range(12)
+N_PAR = 12
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
 # fraction, then per (disturbance sign, w) (2 x 3): slab column and fraction
-T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21
+# and the long straight step's tau (inf where there is none)
+T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21, 22
 TTR, TTC = 0.0, 1.0
 
 
@@ -210,15 +211,16 @@ def _row_weight(r, k, f):
 
 
 @numba.njit(cache=True)
-def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap):
+def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap, extra):
     """Game over the slab: the control (a, w) answers the heading disturbance's sign.
 
     Each candidate is solved for the node's own value: V = (tau + rest) / (1 - self weight).
+    TTR's per-sign minimum starts from extra[sign] (the exact steps).
     """
     tau = tab[iv, T_TAU]
     outer = np.inf if ttc else -np.inf
     for si in range(n_signs):
-        inner = -np.inf if ttc else np.inf
+        inner = -np.inf if ttc else extra[si]
         for wi in range(3):
             m = int(tab[iv, T_MW + 3 * si + wi])
             fp = tab[iv, T_FW + 3 * si + wi]
@@ -256,8 +258,87 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
-    """New value of one node: tau + the game's value at the foot, or the step's hit time/cap."""
+def _segment_blocked(clear, lo, step, x, y, px, py, n):
+    """True if any of n evenly spaced points on (x, y) -> (px, py) (its end included) is not free."""
+    for i in range(1, n + 1):
+        f = i / n
+        if clearance_at(clear, lo, step, x + f * (px - x), y + f * (py - y)) < 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, jp, weights):
+    """TTR of a step of duration tau from (x, y) to (px, py) that ends exactly on nodes iv, jp in v, phi.
+
+    Only x, y are interpolated, so a step several cells long interpolates (and diffuses) fewer
+    times along the same path. The node's own weight is solved for, as in _game.
+    """
+    cap = par[CAP]
+    if par[GOAL_R] >= 0.0:
+        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        if t >= 0.0:
+            return t * tau
+    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: far nodes need no check
+    if room[ix, iy] <= _norm(px - x, py - y) + 1.5 * max(step[0], step[1]):
+        n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
+        if _segment_blocked(clear, lo, step, x, y, px, py, n):
+            return cap
+    nx, ny = free.shape
+    jx, tx = _cell(px, lo[0], step[0], nx)
+    jy, ty = _cell(py, lo[1], step[1], ny)
+    if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
+        return cap
+    rest, w_self = tau, 0.0
+    for c in range(4):
+        cx, cy = jx + c % 2, jy + c // 2
+        if cx == ix and cy == iy and jp == ip:
+            w_self = weights[c]
+        else:
+            rest += weights[c] * values[cx, cy, iv, jp]
+    return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
+
+
+@numba.njit(cache=True)
+def _exact_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp, ux, uy,
+                 n_signs, weights, inner):
+    """Per heading-disturbance sign, the best TTR over steps ending exactly on v and phi nodes.
+
+    At constant speed: straight on (the control cancels the heading disturbance) for T_LONG, and
+    full turns that end exactly one phi slice away (exact arcs). Returns the straight value (it
+    ignores the sign) and writes the turns' best per sign into inner.
+    """
+    nphi = values.shape[3]
+    dx, dy = par[D_XY] * ux, par[D_XY] * uy
+    straight = par[CAP]
+    tau = tab[iv, T_LONG]
+    if tau < np.inf:
+        straight = _xy_step(values, free, clear, room, lo, step, par, tau, x, y, x + tau * (vel * cosp[ip] + dx),
+                            y + tau * (vel * sinp[ip] + dy), ix, iy, iv, ip, ip, weights)
+    h_phi = 2.0 * np.pi / nphi
+    for si in range(n_signs):
+        d_phi = par[D_PHI] * (2.0 * si - 1.0)
+        inner[si] = par[CAP]
+        for turn in (-1.0, 1.0):
+            rate = turn * par[W_MAX] + d_phi
+            if abs(rate) < 1e-9 or vel <= 0.0:
+                continue
+            tau = h_phi / abs(rate)
+            jp = (ip + (1 if rate > 0.0 else -1) + nphi) % nphi
+            px = x + vel / rate * (sinp[jp] - sinp[ip]) + tau * dx  # the exact arc to heading jp
+            py = y - vel / rate * (cosp[jp] - cosp[ip]) + tau * dy
+            val = _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, jp, weights)
+            inner[si] = min(inner[si], val)
+    return straight
+
+
+@numba.njit(cache=True)
+def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights, extra):
+    """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
+
+    TTR also offers the exact constant-speed steps (_exact_steps), which still move when the
+    short step is blocked.
+    """
     ttc = par[MODE] == TTC
     cap = par[CAP]
     tau = tab[iv, T_TAU]
@@ -274,50 +355,67 @@ def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, i
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
+    n_signs = 2 if par[D_PHI] > 0.0 else 1
+    extra[0], extra[1] = np.inf, np.inf
+    straight = cap
+    if not ttc:
+        straight = _exact_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp,
+                                sinp, ux, uy, n_signs, weights, extra)
+    short = True
     doomed = False
-    if not safe[ix, iy]:
+    if room[ix, iy] <= 3.0 * max(step[0], step[1]):  # no short step from farther can leave free space
         hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
         if hit >= 0.0:
-            return hit
-        if ttc:
+            if ttc:
+                return hit
+            short = False
+        elif ttc:
             c_foot = clearance_at(clear, lo, step, px, py)
             doomed = _cannot_brake(clear, ix, iy, step, vel * cosp[ip], vel * sinp[ip], c_foot, par[A_MAX])
     bv = int(tab[iv, T_BV])
-    w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
+    w_self = -1.0
+    if short:
+        w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
     if w_self < 0.0:
-        return tau if ttc else cap
-    n_signs = 2 if par[D_PHI] > 0.0 else 1
-    # ghost corners (TTC) can extrapolate below zero: a time is never negative
-    return min(cap, max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0))
+        if ttc:
+            return tau
+        best = extra[0] if n_signs == 1 else max(extra[0], extra[1])
+    else:
+        # ghost corners (TTC) can extrapolate below zero: a time is never negative
+        best = max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap, extra), 0.0)
+    # max over the disturbance of min(game, straight) = min(max, straight): straight ignores its sign
+    return min(cap, best, straight)
 
 
 @numba.njit(cache=True, inline="always")
-def _near_dirty(dirty_prev, dirty_cur, ix, iy):
-    """True if any column in the 3 x 3 neighbourhood changed last iteration or in this one."""
+def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
+    """True if any column within r columns (on each axis) changed last iteration or in this one."""
     nx, ny = dirty_prev.shape
-    for a in range(max(ix - 1, 0), min(ix + 2, nx)):
-        for b in range(max(iy - 1, 0), min(iy + 2, ny)):
+    for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
+        for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
             if dirty_prev[a, b] or dirty_cur[a, b]:
                 return True
     return False
 
 
 @numba.njit(cache=True)
-def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
+def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
                     reverse, dirty_prev, dirty_cur, lock_eps):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
     Columns whose 3 x 3 neighbourhood has not changed are skipped: their update would not change.
     """
     nx, ny, nv, _ = values.shape
+    reach = int(par[REACH])
     slab = np.empty(9)
     weights = np.empty(4)
+    extra = np.empty(2)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
         for b in range(ny):
             iy = b if sy > 0 else ny - 1 - b
-            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy):
+            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy, reach):
                 continue
             col = 0.0
             for c in range(nv):
@@ -326,8 +424,8 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
-                    new = min(old, update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp,
-                                               ix, iy, iv, ip, slab, weights))
+                    new = min(old, update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp,
+                                               ix, iy, iv, ip, slab, weights, extra))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:
@@ -341,7 +439,7 @@ PHASES = np.array([[0, 3], [1, 2]], np.int64)
 
 
 @numba.njit(cache=True, parallel=True)
-def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
+def sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
           dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
@@ -353,7 +451,7 @@ def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, sli
     for phase in range(2):
         for j in numba.prange(2):
             q = PHASES[phase, j]
-            changes[q] = _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp,
+            changes[q] = _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp,
                                          slices[q], counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev,
                                          dirty_cur[q], lock_eps)
     return changes.max()

@@ -13,6 +13,7 @@ from pipelines.reachability.grid import StateGrid
 from pipelines.reachability.value_function import ValueFunction
 
 TAU_SCALE = 1.0  # the step moves the foot at most one cell along each axis
+LONG_CELLS = 3.0  # TTR's straight step moves the foot at most this many cells along each axis
 
 
 def node_clearance(free: np.ndarray, spacing_xy) -> np.ndarray:
@@ -78,6 +79,10 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     t = np.where(np.isfinite(tau), tau, 0.0)
     tab = np.zeros((nv, kernels.N_TAB))
     tab[:, kernels.T_TAU], tab[:, kernels.T_VEL] = tau, vel
+    with np.errstate(divide="ignore"):
+        long = LONG_CELLS * min(h[0], h[1]) / (vel + d_xy)
+    usable = (par[kernels.MODE] == kernels.TTR) & (vel > 0.0) & (d_phi <= w_max) & (long > tau)
+    tab[:, kernels.T_LONG] = np.where(usable, long, np.inf)
     bv = np.clip(np.arange(nv) - 1, 0, nv - 3)
     tab[:, kernels.T_BV] = bv
     v_lo, v_hi = max(0.0, lo[2]), min(v_max, grid.hi[2])
@@ -94,11 +99,11 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     return tab
 
 
-def _safe_nodes(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
-    """Nodes so far from walls and the grid edge that no step from them can leave free space."""
+def _room(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
+    """Distance (m) of each node to the nearest wall or grid edge: steps shorter than it need no wall check."""
     xs, ys = grid.xy_nodes()
     box = np.minimum.reduce([xs - grid.lo[0], grid.hi[0] - xs, ys - grid.lo[1], grid.hi[1] - ys])
-    return np.minimum(clear, box) > 3.0 * grid.spacing[:2].max()
+    return np.minimum(clear, box)
 
 
 def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
@@ -106,13 +111,13 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     phi = grid.axes[3]
     cosp, sinp = np.cos(phi), np.sin(phi)
     slices, counts, signs = _quadrants(grid)
-    lo, step, tab, safe = grid.lo_array, grid.spacing, step_table(grid, par), _safe_nodes(grid, clear)
+    lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
     dirty_prev = np.ones(grid.shape[:2], bool)
     start = time.perf_counter()
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
         dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
-        change = kernels.sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts,
+        change = kernels.sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, counts,
                                signs, bool(it % 2), dirty_prev, dirty_cur, tol)
         dirty_prev = dirty_cur.any(axis=0)
         it += 1
