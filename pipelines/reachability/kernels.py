@@ -7,7 +7,9 @@ disturbance along the value gradient (the extremum over the disc to first order)
 through a sub-cell clearance field along the step: TTR drops steps that leave free space, TTC
 takes their hit time and, for steps that cannot brake before the wall, ghost values that reach
 zero at the sub-cell wall. Each candidate is solved for the node's own value (its weight in the
-interpolation), which makes slow states converge in one pass.
+interpolation), which makes slow states converge in one pass. TTR also offers driving straight on
+for a longer step (the foot up to LONG_CELLS cells away, v and phi exactly on their nodes): fewer
+xy interpolations along a path means less interpolation diffusion (TTR read high otherwise).
 """
 
 import numba
@@ -211,16 +213,15 @@ def _row_weight(r, k, f):
 
 
 @numba.njit(cache=True)
-def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap, extra):
+def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap):
     """Game over the slab: the control (a, w) answers the heading disturbance's sign.
 
     Each candidate is solved for the node's own value: V = (tau + rest) / (1 - self weight).
-    TTR's per-sign minimum starts from extra[sign] (the exact steps).
     """
     tau = tab[iv, T_TAU]
     outer = np.inf if ttc else -np.inf
     for si in range(n_signs):
-        inner = -np.inf if ttc else extra[si]
+        inner = -np.inf if ttc else np.inf
         for wi in range(3):
             m = int(tab[iv, T_MW + 3 * si + wi])
             fp = tab[iv, T_FW + 3 * si + wi]
@@ -279,16 +280,20 @@ def _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
-    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: far nodes need no check
-    if room[ix, iy] <= _norm(px - x, py - y) + 1.5 * max(step[0], step[1]):
-        n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
-        if _segment_blocked(clear, lo, step, x, y, px, py, n):
-            return cap
     nx, ny = free.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
-    if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
-        return cap
+    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: from a node this far
+    # from walls the segment and the foot cell's corners are all free
+    if room[ix, iy] > _norm(px - x, py - y) + 1.5 * max(step[0], step[1]):
+        weights[0], weights[1] = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty)
+        weights[2], weights[3] = (1.0 - tx) * ty, tx * ty
+    else:
+        n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
+        if _segment_blocked(clear, lo, step, x, y, px, py, n):
+            return cap
+        if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
+            return cap
     rest, w_self = tau, 0.0
     for c in range(4):
         cx, cy = jx + c % 2, jy + c // 2
@@ -300,44 +305,26 @@ def _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy
 
 
 @numba.njit(cache=True)
-def _exact_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp, ux, uy,
-                 n_signs, weights, inner):
-    """Per heading-disturbance sign, the best TTR over steps ending exactly on v and phi nodes.
+def _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp, ux, uy,
+                   weights):
+    """TTR of driving straight on at constant speed for T_LONG (the control cancels the heading disturbance).
 
-    At constant speed: straight on (the control cancels the heading disturbance) for T_LONG, and
-    full turns that end exactly one phi slice away (exact arcs). Returns the straight value (it
-    ignores the sign) and writes the turns' best per sign into inner.
+    v and phi stay on their nodes, so only x, y are interpolated, over fewer, longer steps.
     """
-    nphi = values.shape[3]
-    dx, dy = par[D_XY] * ux, par[D_XY] * uy
-    straight = par[CAP]
     tau = tab[iv, T_LONG]
-    if tau < np.inf:
-        straight = _xy_step(values, free, clear, room, lo, step, par, tau, x, y, x + tau * (vel * cosp[ip] + dx),
-                            y + tau * (vel * sinp[ip] + dy), ix, iy, iv, ip, ip, weights)
-    h_phi = 2.0 * np.pi / nphi
-    for si in range(n_signs):
-        d_phi = par[D_PHI] * (2.0 * si - 1.0)
-        inner[si] = par[CAP]
-        for turn in (-1.0, 1.0):
-            rate = turn * par[W_MAX] + d_phi
-            if abs(rate) < 1e-9 or vel <= 0.0:
-                continue
-            tau = h_phi / abs(rate)
-            jp = (ip + (1 if rate > 0.0 else -1) + nphi) % nphi
-            px = x + vel / rate * (sinp[jp] - sinp[ip]) + tau * dx  # the exact arc to heading jp
-            py = y - vel / rate * (cosp[jp] - cosp[ip]) + tau * dy
-            val = _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, jp, weights)
-            inner[si] = min(inner[si], val)
-    return straight
+    if tau == np.inf:
+        return par[CAP]
+    px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
+    py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
+    return _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, ip, weights)
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights, extra):
+def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
 
-    TTR also offers the exact constant-speed steps (_exact_steps), which still move when the
-    short step is blocked.
+    TTR also offers the long straight step (_straight_step), which still counts when the short
+    step is blocked.
     """
     ttc = par[MODE] == TTC
     cap = par[CAP]
@@ -355,12 +342,10 @@ def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, i
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
-    n_signs = 2 if par[D_PHI] > 0.0 else 1
-    extra[0], extra[1] = np.inf, np.inf
     straight = cap
     if not ttc:
-        straight = _exact_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp,
-                                sinp, ux, uy, n_signs, weights, extra)
+        straight = _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp,
+                                  ux, uy, weights)
     short = True
     doomed = False
     if room[ix, iy] <= 3.0 * max(step[0], step[1]):  # no short step from farther can leave free space
@@ -377,12 +362,10 @@ def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, i
     if short:
         w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
     if w_self < 0.0:
-        if ttc:
-            return tau
-        best = extra[0] if n_signs == 1 else max(extra[0], extra[1])
-    else:
-        # ghost corners (TTC) can extrapolate below zero: a time is never negative
-        best = max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap, extra), 0.0)
+        return tau if ttc else straight
+    n_signs = 2 if par[D_PHI] > 0.0 else 1
+    # ghost corners (TTC) can extrapolate below zero: a time is never negative
+    best = max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0)
     # max over the disturbance of min(game, straight) = min(max, straight): straight ignores its sign
     return min(cap, best, straight)
 
@@ -409,7 +392,6 @@ def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp,
     reach = int(par[REACH])
     slab = np.empty(9)
     weights = np.empty(4)
-    extra = np.empty(2)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -425,7 +407,7 @@ def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp,
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
                     new = min(old, update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp,
-                                               ix, iy, iv, ip, slab, weights, extra))
+                                               ix, iy, iv, ip, slab, weights))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:

@@ -48,6 +48,8 @@ def _params(limits: CarLimits, disturbance: Disturbance, cap: float, mode: float
     par[[kernels.D_XY, kernels.D_PHI]] = abs(disturbance.xy), abs(disturbance.phi)
     par[kernels.CAP], par[kernels.MODE], par[kernels.TAU_SCALE] = cap, mode, TAU_SCALE
     par[[kernels.GOAL_X, kernels.GOAL_Y, kernels.GOAL_R]] = goal
+    # columns whose feet a step can reach: TTR's straight step goes LONG_CELLS cells
+    par[kernels.REACH] = int(np.ceil(LONG_CELLS)) if mode == kernels.TTR else 1
     return par
 
 
