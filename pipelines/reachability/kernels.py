@@ -7,18 +7,21 @@ disturbance along the value gradient (the extremum over the disc to first order)
 through a sub-cell clearance field along the step: TTR drops steps that leave free space, TTC
 takes their hit time and, for steps that cannot brake before the wall, ghost values that reach
 zero at the sub-cell wall. Each candidate is solved for the node's own value (its weight in the
-interpolation), which makes slow states converge in one pass.
+interpolation), which makes slow states converge in one pass. TTR also offers driving straight on
+for a longer step (the foot up to LONG_CELLS cells away, v and phi exactly on their nodes): fewer
+xy interpolations along a path means less interpolation diffusion (TTR read high otherwise).
 """
 
 import numba
 import numpy as np
 
 # par layout (float64 array)
-V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE = range(11)
-N_PAR = 11
+V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE, REACH = range(12)
+N_PAR = 12
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
 # fraction, then per (disturbance sign, w) (2 x 3): slab column and fraction
-T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21
+# and the long straight step's tau (inf where there is none)
+T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21, 22
 TTR, TTC = 0.0, 1.0
 
 
@@ -256,8 +259,73 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
-    """New value of one node: tau + the game's value at the foot, or the step's hit time/cap."""
+def _segment_blocked(clear, lo, step, x, y, px, py, n):
+    """True if any of n evenly spaced points on (x, y) -> (px, py) (its end included) is not free."""
+    for i in range(1, n + 1):
+        f = i / n
+        if clearance_at(clear, lo, step, x + f * (px - x), y + f * (py - y)) < 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, jp, weights):
+    """TTR of a step of duration tau from (x, y) to (px, py) that ends exactly on nodes iv, jp in v, phi.
+
+    Only x, y are interpolated, so a step several cells long interpolates (and diffuses) fewer
+    times along the same path. The node's own weight is solved for, as in _game.
+    """
+    cap = par[CAP]
+    if par[GOAL_R] >= 0.0:
+        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        if t >= 0.0:
+            return t * tau
+    nx, ny = free.shape
+    jx, tx = _cell(px, lo[0], step[0], nx)
+    jy, ty = _cell(py, lo[1], step[1], ny)
+    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: from a node this far
+    # from walls the segment and the foot cell's corners are all free
+    if room[ix, iy] > _norm(px - x, py - y) + 1.5 * max(step[0], step[1]):
+        weights[0], weights[1] = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty)
+        weights[2], weights[3] = (1.0 - tx) * ty, tx * ty
+    else:
+        n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
+        if _segment_blocked(clear, lo, step, x, y, px, py, n):
+            return cap
+        if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
+            return cap
+    rest, w_self = tau, 0.0
+    for c in range(4):
+        cx, cy = jx + c % 2, jy + c // 2
+        if cx == ix and cy == iy and jp == ip:
+            w_self = weights[c]
+        else:
+            rest += weights[c] * values[cx, cy, iv, jp]
+    return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
+
+
+@numba.njit(cache=True)
+def _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp, ux, uy,
+                   weights):
+    """TTR of driving straight on at constant speed for T_LONG (the control cancels the heading disturbance).
+
+    v and phi stay on their nodes, so only x, y are interpolated, over fewer, longer steps.
+    """
+    tau = tab[iv, T_LONG]
+    if tau == np.inf:
+        return par[CAP]
+    px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
+    py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
+    return _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, ip, weights)
+
+
+@numba.njit(cache=True)
+def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
+    """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
+
+    TTR also offers the long straight step (_straight_step), which still counts when the short
+    step is blocked.
+    """
     ttc = par[MODE] == TTC
     cap = par[CAP]
     tau = tab[iv, T_TAU]
@@ -274,42 +342,54 @@ def update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp, ix, i
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
+    straight = cap
+    if not ttc:
+        straight = _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp,
+                                  ux, uy, weights)
+    short = True
     doomed = False
-    if not safe[ix, iy]:
+    if room[ix, iy] <= 3.0 * max(step[0], step[1]):  # no short step from farther can leave free space
         hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
         if hit >= 0.0:
-            return hit
-        if ttc:
+            if ttc:
+                return hit
+            short = False
+        elif ttc:
             c_foot = clearance_at(clear, lo, step, px, py)
             doomed = _cannot_brake(clear, ix, iy, step, vel * cosp[ip], vel * sinp[ip], c_foot, par[A_MAX])
     bv = int(tab[iv, T_BV])
-    w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
+    w_self = -1.0
+    if short:
+        w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
     if w_self < 0.0:
-        return tau if ttc else cap
+        return tau if ttc else straight
     n_signs = 2 if par[D_PHI] > 0.0 else 1
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
-    return min(cap, max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0))
+    best = max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0)
+    # max over the disturbance of min(game, straight) = min(max, straight): straight ignores its sign
+    return min(cap, best, straight)
 
 
 @numba.njit(cache=True, inline="always")
-def _near_dirty(dirty_prev, dirty_cur, ix, iy):
-    """True if any column in the 3 x 3 neighbourhood changed last iteration or in this one."""
+def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
+    """True if any column within r columns (on each axis) changed last iteration or in this one."""
     nx, ny = dirty_prev.shape
-    for a in range(max(ix - 1, 0), min(ix + 2, nx)):
-        for b in range(max(iy - 1, 0), min(iy + 2, ny)):
+    for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
+        for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
             if dirty_prev[a, b] or dirty_cur[a, b]:
                 return True
     return False
 
 
 @numba.njit(cache=True)
-def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
+def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
                     reverse, dirty_prev, dirty_cur, lock_eps):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
     Columns whose 3 x 3 neighbourhood has not changed are skipped: their update would not change.
     """
     nx, ny, nv, _ = values.shape
+    reach = int(par[REACH])
     slab = np.empty(9)
     weights = np.empty(4)
     change = 0.0
@@ -317,7 +397,7 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
         ix = a if sx > 0 else nx - 1 - a
         for b in range(ny):
             iy = b if sy > 0 else ny - 1 - b
-            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy):
+            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy, reach):
                 continue
             col = 0.0
             for c in range(nv):
@@ -326,7 +406,7 @@ def _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp,
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
-                    new = min(old, update_node(values, free, clear, safe, lo, step, par, tab, cosp, sinp,
+                    new = min(old, update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp,
                                                ix, iy, iv, ip, slab, weights))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
@@ -341,7 +421,7 @@ PHASES = np.array([[0, 3], [1, 2]], np.int64)
 
 
 @numba.njit(cache=True, parallel=True)
-def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
+def sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
           dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
@@ -353,7 +433,7 @@ def sweep(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp, sli
     for phase in range(2):
         for j in numba.prange(2):
             q = PHASES[phase, j]
-            changes[q] = _sweep_quadrant(values, active, free, clear, safe, lo, step, par, tab, cosp, sinp,
+            changes[q] = _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp,
                                          slices[q], counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev,
                                          dirty_cur[q], lock_eps)
     return changes.max()
