@@ -1,5 +1,6 @@
 """Stage throughput on a procedural building at 224 x 224: compute-values units, generate samples/s."""
 
+import json
 import re
 import subprocess
 import sys
@@ -41,6 +42,10 @@ def main() -> None:
         print(f"generate at 224 x 224, 2 workers: {samples} samples in {seconds:.1f} s "
               f"= {samples / seconds:.1f} samples/s (process start and numba cache load included)")
         print(out.strip())
+        units = [json.loads(p.read_text()) for p in ws.glob("generate/*/units/*/unit.json")]
+        busy = sum(u["seconds"] for u in units)
+        print(f"generate inside the units: {sum(u['samples'] for u in units) / busy * 2:.1f} samples/s "
+              "on 2 workers (sum of samples / sum of unit seconds x 2: no process start)")
 
 
 if __name__ == "__main__":
