@@ -38,6 +38,25 @@ class Disturbance:
         return self.xy == 0.0 and self.phi == 0.0
 
 
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """What a planner hands `rollout`: u = u_ref[k] + gains[k] @ (x_ref[k] - (x, y, phi)) per step,
+    and the waypoint it aims at (robot frame) if any."""
+
+    u_ref: np.ndarray
+    x_ref: np.ndarray
+    gains: np.ndarray
+    waypoint: np.ndarray | None = None
+
+    @classmethod
+    def open_loop(cls, u_ref, waypoint=None) -> Plan:
+        """A plan without feedback: x_ref (K, 0) and gains (K, 2, 0)."""
+        u_ref = np.asarray(u_ref, float).reshape(-1, 2)
+        k = u_ref.shape[0]
+        return cls(u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), waypoint)
+
+
+
 @numba.njit(cache=True)
 def step(state, v_cmd, w_cmd, dt, v_max, w_max, a_max):
     """One Euler step of the car under speed and turn-rate commands, saturated at the limits.

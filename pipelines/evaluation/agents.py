@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pipelines.planning.expert import Expert, Plan
+from pipelines.dynamics import Plan
+from pipelines.planning.expert import Expert
 
 
 def robot_frame_goal(state: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
@@ -62,7 +63,4 @@ class ControlAgent(NetworkAgent):
 
     def plan(self, state: np.ndarray, goal_xy: np.ndarray) -> Plan:
         """Plan the network's controls."""
-        u_ref = self.predict(state, goal_xy).reshape(-1, 2)
-        k = len(u_ref)
-        return self._remember(Plan(u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), None,
-                                   np.zeros((0, 4))))
+        return self._remember(Plan.open_loop(self.predict(state, goal_xy)))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipelines import dynamics
 from pipelines.dynamics import DT, CarLimits, rollout
 from pipelines.planning.lqr import tracking_gains
 from pipelines.planning.splines import CandidateSet, SplineLibrary, spline_plan
@@ -16,19 +17,13 @@ DEFAULT_COST_STRIDE = 4  # cost on every 4th step (0.2 s); see bench/bench_plann
 
 
 @dataclass(frozen=True, eq=False)
-class Plan:
-    """Commands u = u_ref[k] + gains[k] @ (x_ref[k] - (x, y, phi)) for k < K, and what they aim at.
-
-    x_ref (K, 3) and gains (K, 2, 3) are world-frame; a stop plan has x_ref (K, 0) and gains
-    (K, 2, 0) (open loop). `waypoint` is robot-frame (x, y, theta) or None; `trajectory`
-    (K + 1, 4) the planned world states (x, y, v, phi); `cost` the chosen candidate's cost.
+class Plan(dynamics.Plan):
+    """A dynamics.Plan and what it aims at: `trajectory` (K + 1, 4), the planned world states
+    (x, y, v, phi), and `cost`, the chosen candidate's cost. x_ref and gains are world-frame; a
+    stop plan is open loop (x_ref (K, 0), gains (K, 2, 0)) with waypoint None.
     """
 
-    u_ref: np.ndarray
-    x_ref: np.ndarray
-    gains: np.ndarray
-    waypoint: np.ndarray | None
-    trajectory: np.ndarray
+    trajectory: np.ndarray | None = None
     cost: float = float("nan")
 
 

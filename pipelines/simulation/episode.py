@@ -10,29 +10,12 @@ from typing import Protocol
 import numba
 import numpy as np
 
-from pipelines.dynamics import DT, CarLimits, Disturbance, rollout, wrap_angle
+from pipelines.dynamics import DT, CarLimits, Disturbance, Plan, rollout, wrap_angle
 from pipelines.simulation.tasks import Task, validate_task
 from pipelines.world.occupancy import OccupancyMap
 
 OUTCOMES = ("success", "collision", "timeout")
 LIMITS = CarLimits()
-
-
-@dataclass(frozen=True)
-class Plan:
-    """Commands u = u_ref[k] + gains[k] @ (x_ref[k] - (x, y, phi)); waypoint in the robot frame."""
-
-    u_ref: np.ndarray
-    x_ref: np.ndarray
-    gains: np.ndarray
-    waypoint: np.ndarray | None = None
-
-    @classmethod
-    def open_loop(cls, u_ref, waypoint=None) -> Plan:
-        """A plan without feedback: x_ref (K, 0) and gains (K, 2, 0)."""
-        u_ref = np.asarray(u_ref, float).reshape(-1, 2)
-        k = u_ref.shape[0]
-        return cls(u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), waypoint)
 
 
 class Planner(Protocol):
