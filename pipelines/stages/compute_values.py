@@ -16,6 +16,7 @@ from pipelines.stages.units import Unit, run_units
 from pipelines.store import TASKS, Artifact, write_json_atomic
 
 VALUES = "values.zarr"
+TOLERANCE_S = 0.01  # the solvers' default stopping change (s)
 
 
 def run(session, force: bool = False):
@@ -51,8 +52,13 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
             "buildings": {b.name: split for split, b in buildings}, "pictures": pictures,
         }, cfg.to_dict(), {})
     wall = time.perf_counter() - start
-    return (report.line(f"compute-values [{variant}]", art.key)
+    capped = [n for n, r in report.results.items() if r["stats"]["final_change"] > TOLERANCE_S]
+    line = (report.line(f"compute-values [{variant}]", art.key)
             + f", {len(kept)} tasks kept, {len(dropped)} unreachable, {wall:.1f} s: {art.path}")
+    if capped:  # the solver stopped at its iteration limit: say so rather than hide it
+        line += (f"\n  {len(capped)} value maps stopped at the iteration limit before converging "
+                 f"(e.g. {capped[0]}); see their solver statistics in the manifest")
+    return line
 
 
 def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
