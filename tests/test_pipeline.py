@@ -186,3 +186,18 @@ def test_an_unwritable_workspace_is_one_clear_line(tmp_path):
     proc = reachnav(blocker / "ws", "compute-values", check=False)
     assert proc.returncode != 0
     assert "cannot write the workspace" in proc.stderr and len(proc.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("tasks, needle", [
+    ([{"building": "procedural-1", "start": [1.0, 1.0, 0.0]}], "task 0: missing field 'goal'"),
+    ([{"building": "nowhere", "start": [1.0, 1.0, 0.0], "goal": [2.0, 2.0]}],
+     "unknown building 'nowhere'"),
+    ([{"building": "procedural-1", "start": [1.2, 1.2, 0.0], "goal": [0.02, 0.02]}],
+     "task procedural-1-0000: goal"),
+])
+def test_a_bad_task_file_names_the_task(tmp_path, tasks, needle):
+    path = tmp_path / "tasks.json"
+    path.write_text(json.dumps(tasks))
+    proc = reachnav(tmp_path / "ws", "--tasks", str(path), "compute-values", check=False)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert not list((tmp_path / "ws").glob("compute-values/*/manifest.json"))
