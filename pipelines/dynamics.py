@@ -57,6 +57,13 @@ class Plan:
 
 
 
+def to_robot_frame(states: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """A world point (x, y) in the robot frame (x forward, y left) of each state (N x 4): N x 2."""
+    d = np.asarray(point, float) - states[:, :2]
+    c, s = np.cos(states[:, 3]), np.sin(states[:, 3])
+    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+
 @numba.njit(cache=True)
 def step(state, v_cmd, w_cmd, dt, v_max, w_max, a_max):
     """One Euler step of the car under speed and turn-rate commands, saturated at the limits.

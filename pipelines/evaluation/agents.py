@@ -5,15 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from pipelines.dynamics import Plan
+from pipelines.dynamics import Plan, to_robot_frame
 from pipelines.planning.expert import Expert
-
-
-def robot_frame_goal(state: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
-    """The goal in the robot frame (x forward, y left) of state (x, y, v, phi)."""
-    d = np.asarray(goal_xy, float) - state[:2]
-    c, s = np.cos(state[3]), np.sin(state[3])
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
 
 
 class NetworkAgent:
@@ -28,7 +21,7 @@ class NetworkAgent:
     def predict(self, state: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         """The network's output for the current image, goal and speeds."""
         image = self.renderer.render(state[0], state[1], state[3])
-        goal = robot_frame_goal(state, goal_xy)
+        goal = to_robot_frame(state[None], goal_xy)[0]
         with torch.no_grad():
             out = self.model.predict(torch.from_numpy(image[None]),
                                      torch.tensor(goal[None], dtype=torch.float32),

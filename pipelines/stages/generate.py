@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.config import Config
-from pipelines.dynamics import DT
+from pipelines.dynamics import DT, to_robot_frame
 from pipelines.planning.expert import Expert
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
@@ -34,36 +34,39 @@ def run(session, force: bool = False):
 
 def compare_experts(cfg: Config, datasets: dict[str, Artifact], n_tasks: int = 6) -> Path:
     """The same training tasks driven by every expert, over the first building's map."""
+    records = {}
+    for expert, art in datasets.items():
+        episodes = [json.loads(line) for line in (art.path / EPISODES).read_text().splitlines()]
+        records[f"expert-{expert}"] = _episode_records(art, list(art.manifest()["units"]), episodes)
+    name = "compare-" + "-".join(a.key for a in datasets.values()) + ".png"
+    return plot_first_tasks(cfg, records, next(iter(datasets.values())).path.parent / name, n_tasks)
+
+
+def plot_first_tasks(cfg: Config, records: dict[str, list[dict]], png: Path, n_tasks: int) -> Path:
+    """Every agent's episodes of the first agent's first tasks in its first building, over the map."""
     from pipelines.evaluation.metrics import metrics_document
     from pipelines.evaluation.plots import plot_trajectories
     from pipelines.world.pictures import occupancy_picture
 
-    records = {f"expert-{e}": _episode_records(art) for e, art in datasets.items()}
     first = next(iter(records.values()))
     building = first[0]["task"]["building"]
     ids = [r["task"]["task_id"] for r in first if r["task"]["building"] == building][:n_tasks]
     occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
     doc = metrics_document({a: [r for r in rs if r["task"]["task_id"] in ids]
                             for a, rs in records.items()})
-    root = next(iter(datasets.values())).path.parent
-    name = "compare-" + "-".join(a.key for a in datasets.values()) + ".png"
-    return plot_trajectories(doc, ids, occupancy_picture(occ), occ.extent, root / name)
+    return plot_trajectories(doc, ids, occupancy_picture(occ), occ.extent, png)
 
 
-def _episode_records(art: Artifact) -> list[dict]:
-    """Episodes of a finished dataset as the metrics' episode records (with their states)."""
+def _episode_records(art: Artifact, units: list[str], episodes: list[dict]) -> list[dict]:
+    """Episode summaries with their states, in episode order, as metrics_document reads them."""
     trajs = {}
-    for name in art.manifest()["units"]:
+    for name in units:
         trajs.update(load_trajectories(art, name))
-    lines = (art.path / EPISODES).read_text().splitlines()
-    return [_record(e, trajs[e["episode"]][0]) for e in map(json.loads, lines)]
-
-
-def _record(episode: dict, states: np.ndarray) -> dict:
-    """One episode summary and its states in the form metrics_document reads."""
-    return {"task": {k: episode[k] for k in ("task_id", "building", "start", "goal")},
-            "outcome": episode["outcome"], "time_s": episode["time_s"], "replans": [],
-            "states": states.tolist(), "min_obstacle_distance_m": episode["min_obstacle_distance_m"]}
+    return [{"task": {k: e[k] for k in ("task_id", "building", "start", "goal")},
+             "outcome": e["outcome"], "time_s": e["time_s"], "replans": [],
+             "states": trajs[e["episode"]][0].tolist(),
+             "min_obstacle_distance_m": e["min_obstacle_distance_m"]}
+            for e in sorted(episodes, key=lambda e: e["episode"])]
 
 
 def generate_dataset(session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact,
@@ -218,7 +221,7 @@ def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
         "image": np.stack([renderer.render(s[0], s[1], s[3]) for s in states]).astype(np.uint8)
         if len(states) else np.zeros((0, spec.height, spec.width, 3), np.uint8),
         "speed": np.column_stack([states[:, 2], prev_w]).astype(np.float32),
-        "goal": to_robot_frame(states, goal[None]).astype(np.float32),
+        "goal": to_robot_frame(states, goal).astype(np.float32),
         "waypoint": np.array([_waypoint(r) for r in replans], np.float32).reshape(-1, 3),
         "controls": np.stack([_pad(r["controls"], k) for r in replans]).astype(np.float32)
         if replans else np.zeros((0, k, 2), np.float32),
@@ -226,13 +229,6 @@ def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
         "episode": np.full(len(replans), episode_id, np.int64),
         "step": np.array([r["step"] for r in replans], np.int32),
     }
-
-
-def to_robot_frame(states: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """World points (N x 2 or 1 x 2) in the robot frame of each state (x forward, y left)."""
-    d = points - states[:, :2]
-    c, s = np.cos(states[:, 3]), np.sin(states[:, 3])
-    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
 
 
 def _waypoint(replan: dict) -> np.ndarray:
@@ -320,21 +316,10 @@ def load_trajectories(art: Artifact, unit: str) -> dict:
 
 def _pictures(art: Artifact, cfg: Config, units: list[Unit], episodes: list[dict]) -> list[str]:
     """Top-down plots of the first expert episodes of the first building over its map."""
-    from pipelines.evaluation.metrics import metrics_document
-    from pipelines.evaluation.plots import plot_trajectories
-    from pipelines.world.pictures import occupancy_picture
-
     if not episodes:
         return []
-    trajs = {}
-    for u in units:
-        trajs.update(load_trajectories(art, u.name))
-    building = episodes[0]["building"]
-    chosen = [e for e in sorted(episodes, key=lambda e: e["episode"]) if e["building"] == building][:6]
-    doc = metrics_document({f"expert-{art.key}": [_record(e, trajs[e["episode"]][0]) for e in chosen]})
-    occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
     out = art.path / "pictures"
     out.mkdir(exist_ok=True)
-    png = plot_trajectories(doc, [e["task_id"] for e in chosen], occupancy_picture(occ), occ.extent,
-                            out / "episodes.png")
+    records = {f"expert-{art.key}": _episode_records(art, [u.name for u in units], episodes)}
+    png = plot_first_tasks(cfg, records, out / "episodes.png", 6)
     return [str(Path(png).relative_to(art.path))]
