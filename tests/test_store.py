@@ -21,7 +21,8 @@ def test_key_follows_semantics_not_workers():
     assert stage_key("generate", base, {}, 2) != stage_key("generate", base, {}, 1)
 
 
-def test_workers_are_not_part_of_any_key(tmp_path):
+def test_a_training_setting_changes_only_downstream_keys(tmp_path):
+    # --workers is a CLI option outside the config, so no key can see it; epochs is semantic
     from pipelines.stages.plan import make_plan
 
     cfg = load_config()
