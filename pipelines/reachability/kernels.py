@@ -2,14 +2,18 @@
 
 Each node's value is tau + V(foot of a short characteristic) (tau moves the foot at most one cell
 per axis), with the foot interpolated over the free corners of its cell only (obstacle nodes never
-enter a stencil), bang-bang controls answering the heading disturbance's sign, and the xy
-disturbance along the value gradient (the extremum over the disc to first order). Obstacles enter
-through a sub-cell clearance field along the step: TTR drops steps that leave free space, TTC
-takes their hit time and, for steps that cannot brake before the wall, ghost values that reach
-zero at the sub-cell wall. Each candidate is solved for the node's own value (its weight in the
-interpolation), which makes slow states converge in one pass. TTR also offers driving straight on
-for a longer step (the foot up to LONG_CELLS cells away, v and phi exactly on their nodes): fewer
-xy interpolations along a path means less interpolation diffusion (TTR read high otherwise).
+enter a stencil), bang-bang controls (the heading disturbance only takes turn authority away, so
+the net turn rate is at most w_max - d_phi), and the xy disturbance along the value gradient (the
+extremum over the disc to first order). Obstacles enter through a sub-cell clearance field along
+the step: TTR drops steps that leave free space, TTC takes their hit time and, for steps that
+cannot brake before the wall, ghost values that reach zero at the sub-cell wall. Each candidate is
+solved for the node's own value (its weight in the interpolation), which makes slow states
+converge in one pass.
+
+TTR also offers lattice steps that land exactly on v and phi nodes (straight on, exact arcs of one
+phi slice, one v node up or down while turning one slice): only x, y are interpolated along
+them, and interpolating in v and phi is what made TTR read high at speed (+7% against
+hj_reachability on the door room without them, under 2% with them).
 """
 
 import numba
@@ -19,9 +23,18 @@ import numpy as np
 V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE, REACH = range(12)
 N_PAR = 12
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
-# fraction, then per (disturbance sign, w) (2 x 3): slab column and fraction
-# and the long straight step's tau (inf where there is none)
-T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, N_TAB = 0, 1, 2, 3, 6, 9, 15, 21, 22
+# fraction, then per net heading rate (3): slab column and fraction, then the taus of the lattice
+# steps (inf where there is none): long straight, arc, speed up or slow down while turning
+T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, T_ARC, T_MIX_UP, T_MIX_DOWN, N_TAB = (
+    0, 1, 2, 3, 6, 9, 12, 15, 16, 17, 18, 19)
+# heading-table columns per phi slice: cos, sin, then for the arc and for the turn-and-speed step,
+# per turn (right, left) and time (tau / 2, tau), the displacement per unit speed (x, y) and per
+# unit acceleration (x, y)
+H_COS, H_SIN, H_ARC, H_MIX, N_HEAD = 0, 1, 2, 18, 34
+# lattice steps per node (see _lattice_geometry); changing speed straight on is left to the short
+# step: as a lattice step it barely moves at low speed, and the pairs of slow states it links
+# made convergence creep
+N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
 
 
@@ -105,7 +118,7 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
 
 
 @numba.njit(cache=True)
-def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp, cap, ttc):
+def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap, ttc):
     """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC).
 
     TTR ignores unreached (cap) neighbours and, without a gradient, opposes the motion; TTC
@@ -120,7 +133,7 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp
             gx, gy = _clearance_gradient(clear, ix, iy, step)
             gx, gy = -gx, -gy
         else:
-            gx, gy = -cosp[ip], -sinp[ip]
+            gx, gy = -heads[ip, H_COS], -heads[ip, H_SIN]
         g = _norm(gx, gy)
     if g <= 1e-9:
         return 0.0, 0.0
@@ -213,35 +226,32 @@ def _row_weight(r, k, f):
 
 
 @numba.njit(cache=True)
-def _game(slab, w_self, k_self, tab, iv, n_signs, ttc, cap):
-    """Game over the slab: the control (a, w) answers the heading disturbance's sign.
+def _game(slab, w_self, k_self, tab, iv, ttc, cap):
+    """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
 
     Each candidate is solved for the node's own value: V = (tau + rest) / (1 - self weight).
     """
     tau = tab[iv, T_TAU]
-    outer = np.inf if ttc else -np.inf
-    for si in range(n_signs):
-        inner = -np.inf if ttc else np.inf
-        for wi in range(3):
-            m = int(tab[iv, T_MW + 3 * si + wi])
-            fp = tab[iv, T_FW + 3 * si + wi]
-            p0 = (1.0 - fp) * slab[m] + fp * slab[m + 1]
-            p1 = (1.0 - fp) * slab[3 + m] + fp * slab[4 + m]
-            p2 = (1.0 - fp) * slab[6 + m] + fp * slab[7 + m]
-            w_phi = w_self * _row_weight(1, m, fp)
-            for ai in range(3):
-                k = int(tab[iv, T_KA + ai])
-                fv = tab[iv, T_FA + ai]
-                lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
-                rest = tau + (1.0 - fv) * lo_v + fv * hi_v
-                coef = w_phi * _row_weight(k_self, k, fv)
-                if coef <= 0.0:
-                    val = rest
-                else:
-                    val = rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap  # a node that cannot leave itself
-                inner = max(inner, val) if ttc else min(inner, val)
-        outer = min(outer, inner) if ttc else max(outer, inner)
-    return outer
+    best = -np.inf if ttc else np.inf
+    for wi in range(3):
+        m = int(tab[iv, T_MW + wi])
+        fp = tab[iv, T_FW + wi]
+        p0 = (1.0 - fp) * slab[m] + fp * slab[m + 1]
+        p1 = (1.0 - fp) * slab[3 + m] + fp * slab[4 + m]
+        p2 = (1.0 - fp) * slab[6 + m] + fp * slab[7 + m]
+        w_phi = w_self * _row_weight(1, m, fp)
+        for ai in range(3):
+            k = int(tab[iv, T_KA + ai])
+            fv = tab[iv, T_FA + ai]
+            lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
+            rest = tau + (1.0 - fv) * lo_v + fv * hi_v
+            coef = w_phi * _row_weight(k_self, k, fv)
+            if coef <= 0.0:
+                val = rest
+            else:
+                val = rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap  # a node that cannot leave itself
+            best = max(best, val) if ttc else min(best, val)
+    return best
 
 
 @numba.njit(cache=True)
@@ -259,8 +269,9 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
 
 
 @numba.njit(cache=True)
-def _segment_blocked(clear, lo, step, x, y, px, py, n):
-    """True if any of n evenly spaced points on (x, y) -> (px, py) (its end included) is not free."""
+def _path_blocked(clear, lo, step, x, y, px, py):
+    """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space."""
+    n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
     for i in range(1, n + 1):
         f = i / n
         if clearance_at(clear, lo, step, x + f * (px - x), y + f * (py - y)) < 0.0:
@@ -268,62 +279,102 @@ def _segment_blocked(clear, lo, step, x, y, px, py, n):
     return False
 
 
-@numba.njit(cache=True)
-def _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, jp, weights):
-    """TTR of a step of duration tau from (x, y) to (px, py) that ends exactly on nodes iv, jp in v, phi.
+@numba.njit(cache=True, inline="always")
+def _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py, ix, iy, iv, ip, jv, jp, near_goal,
+                  room, weights):
+    """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes jv, jp in v, phi.
 
-    Only x, y are interpolated, so a step several cells long interpolates (and diffuses) fewer
-    times along the same path. The node's own weight is solved for, as in _game.
+    Only x, y are interpolated, so a step that lands on v and phi nodes adds no v or phi
+    interpolation error. The node's own weight is solved for, as in _game. The goal is checked
+    only where the step can reach it (near_goal), walls only beyond `room` (m) from the node.
     """
     cap = par[CAP]
-    if par[GOAL_R] >= 0.0:
-        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+    if near_goal:
+        t = goal_hit_fraction(x, y, mx, my, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
-            return t * tau
+            return 0.5 * t * tau
+        t = goal_hit_fraction(mx, my, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        if t >= 0.0:
+            return 0.5 * (1.0 + t) * tau
     nx, ny = free.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
-    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: from a node this far
-    # from walls the segment and the foot cell's corners are all free
-    if room[ix, iy] > _norm(px - x, py - y) + 1.5 * max(step[0], step[1]):
-        weights[0], weights[1] = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty)
-        weights[2], weights[3] = (1.0 - tx) * ty, tx * ty
+    # the path lies within the disc around (x, y) through its farther end
+    if room > 0.0 and room * room > max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2):
+        w00, w10, w01, w11 = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty
     else:
-        n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
-        if _segment_blocked(clear, lo, step, x, y, px, py, n):
+        if _path_blocked(clear, lo, step, x, y, mx, my) or _path_blocked(clear, lo, step, mx, my, px, py):
             return cap
         if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
             return cap
-    rest, w_self = tau, 0.0
-    for c in range(4):
-        cx, cy = jx + c % 2, jy + c // 2
-        if cx == ix and cy == iy and jp == ip:
-            w_self = weights[c]
-        else:
-            rest += weights[c] * values[cx, cy, iv, jp]
+        w00, w10, w01, w11 = weights[0], weights[1], weights[2], weights[3]
+    rest = tau + (w00 * values[jx, jy, jv, jp] + w10 * values[jx + 1, jy, jv, jp]
+                  + w01 * values[jx, jy + 1, jv, jp] + w11 * values[jx + 1, jy + 1, jv, jp])
+    dx, dy = ix - jx, iy - jy
+    if jv != iv or jp != ip or not (0 <= dx <= 1 and 0 <= dy <= 1):
+        return rest
+    w_self = (w00, w10, w01, w11)[dx + 2 * dy]
+    rest -= w_self * values[ix, iy, iv, ip]
     return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
 
 
-@numba.njit(cache=True)
-def _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp, ux, uy,
-                   weights):
-    """TTR of driving straight on at constant speed for T_LONG (the control cancels the heading disturbance).
+@numba.njit(cache=True, inline="always")
+def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
+    """Lattice step c: tau, displacement at tau / 2 and at tau before the xy disturbance, and the v, phi nodes it lands on.
 
-    v and phi stay on their nodes, so only x, y are interpolated, over fewer, longer steps.
+    c = 0 straight on at constant speed; 1, 2 an arc one slice right, left; 3 to 6 one v node up
+    (3, 4) or down (5, 6) while turning one slice right or left.
     """
-    tau = tab[iv, T_LONG]
-    if tau == np.inf:
-        return par[CAP]
-    px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
-    py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
-    return _xy_step(values, free, clear, room, lo, step, par, tau, x, y, px, py, ix, iy, iv, ip, ip, weights)
+    cos, sin = heads[ip, H_COS], heads[ip, H_SIN]
+    if c == 0:
+        tau = tab[iv, T_LONG]
+        return tau, 0.5 * tau * vel * cos, 0.5 * tau * vel * sin, tau * vel * cos, tau * vel * sin, iv, ip
+    if c <= 2:
+        o = H_ARC + 8 * (c - 1)
+        jp = (ip + 2 * (c - 1) - 1) % nphi
+        return (tab[iv, T_ARC], vel * heads[ip, o], vel * heads[ip, o + 1], vel * heads[ip, o + 4],
+                vel * heads[ip, o + 5], iv, jp)
+    down, si = (c - 3) // 2, (c - 3) % 2
+    tau = tab[iv, T_MIX_UP + down]
+    a = (1 - 2 * down) * h_v / tau
+    o = H_MIX + 8 * si
+    jp = (ip + 2 * si - 1) % nphi
+    return (tau, vel * heads[ip, o] + a * heads[ip, o + 2], vel * heads[ip, o + 1] + a * heads[ip, o + 3],
+            vel * heads[ip, o + 4] + a * heads[ip, o + 6], vel * heads[ip, o + 5] + a * heads[ip, o + 7],
+            iv + 1 - 2 * down, jp)
 
 
 @numba.njit(cache=True)
-def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, iy, iv, ip, slab, weights):
+def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy,
+                   weights):
+    """Best TTR over the steps that land on v and phi nodes (the control cancels the heading disturbance).
+
+    Straight on at constant speed (the foot up to LONG_CELLS away), exact arcs turning one phi
+    slice at the net rate w_max - d_phi, and one v node up or down while turning one slice.
+    """
+    nphi = values.shape[3]
+    best = par[CAP]
+    dx, dy = par[D_XY] * ux, par[D_XY] * uy
+    reach = par[REACH] * min(step[0], step[1])  # no step goes farther
+    near_goal = par[GOAL_R] >= 0.0 and _norm(x - par[GOAL_X], y - par[GOAL_Y]) <= par[GOAL_R] + reach
+    # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: a path within this
+    # distance of the node, and its foot cell's corners, are free
+    free_within = room[ix, iy] - 1.5 * max(step[0], step[1])
+    for c in range(N_LATTICE):
+        tau, mx, my, px, py, jv, jp = _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, step[2])
+        if tau < np.inf:
+            mx, my = x + mx + 0.5 * tau * dx, y + my + 0.5 * tau * dy
+            px, py = x + px + tau * dx, y + py + tau * dy
+            best = min(best, _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py, ix, iy,
+                                           iv, ip, jv, jp, near_goal, free_within, weights))
+    return best
+
+
+@numba.njit(cache=True)
+def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
 
-    TTR also offers the long straight step (_straight_step), which still counts when the short
+    TTR also offers the lattice steps (_lattice_steps), which still count when the short
     step is blocked.
     """
     ttc = par[MODE] == TTC
@@ -335,16 +386,16 @@ def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, i
     vel = tab[iv, T_VEL]
     ux, uy = 0.0, 0.0
     if par[D_XY] > 0.0:
-        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, cosp, sinp, cap, ttc)
-    px = x + tau * (vel * cosp[ip] + par[D_XY] * ux)
-    py = y + tau * (vel * sinp[ip] + par[D_XY] * uy)
+        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap, ttc)
+    px = x + tau * (vel * heads[ip, H_COS] + par[D_XY] * ux)
+    py = y + tau * (vel * heads[ip, H_SIN] + par[D_XY] * uy)
     if not ttc and par[GOAL_R] >= 0.0:
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
         if t >= 0.0:
             return t * tau
     straight = cap
     if not ttc:
-        straight = _straight_step(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, cosp, sinp,
+        straight = _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads,
                                   ux, uy, weights)
     short = True
     doomed = False
@@ -356,16 +407,16 @@ def update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp, ix, i
             short = False
         elif ttc:
             c_foot = clearance_at(clear, lo, step, px, py)
-            doomed = _cannot_brake(clear, ix, iy, step, vel * cosp[ip], vel * sinp[ip], c_foot, par[A_MAX])
+            vx, vy = vel * heads[ip, H_COS], vel * heads[ip, H_SIN]
+            doomed = _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, par[A_MAX])
     bv = int(tab[iv, T_BV])
     w_self = -1.0
     if short:
         w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
     if w_self < 0.0:
         return tau if ttc else straight
-    n_signs = 2 if par[D_PHI] > 0.0 else 1
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
-    best = max(_game(slab, w_self, iv - bv, tab, iv, n_signs, ttc, cap), 0.0)
+    best = max(_game(slab, w_self, iv - bv, tab, iv, ttc, cap), 0.0)
     # max over the disturbance of min(game, straight) = min(max, straight): straight ignores its sign
     return min(cap, best, straight)
 
@@ -382,7 +433,7 @@ def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
 
 
 @numba.njit(cache=True)
-def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, count, sx, sy,
+def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads, slices, count, sx, sy,
                     reverse, dirty_prev, dirty_cur, lock_eps):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
@@ -406,7 +457,7 @@ def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp,
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
-                    new = min(old, update_node(values, free, clear, room, lo, step, par, tab, cosp, sinp,
+                    new = min(old, update_node(values, free, clear, room, lo, step, par, tab, heads,
                                                ix, iy, iv, ip, slab, weights))
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
@@ -421,7 +472,7 @@ PHASES = np.array([[0, 3], [1, 2]], np.int64)
 
 
 @numba.njit(cache=True, parallel=True)
-def sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, counts, signs, reverse,
+def sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, counts, signs, reverse,
           dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
@@ -433,7 +484,7 @@ def sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, sli
     for phase in range(2):
         for j in numba.prange(2):
             q = PHASES[phase, j]
-            changes[q] = _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, cosp, sinp,
+            changes[q] = _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads,
                                          slices[q], counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev,
                                          dirty_cur[q], lock_eps)
     return changes.max()

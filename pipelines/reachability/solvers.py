@@ -43,13 +43,14 @@ def _check_maps(grid: StateGrid, free, clearance):
 
 def _params(limits: CarLimits, disturbance: Disturbance, cap: float, mode: float, goal=(0.0, 0.0, -1.0)):
     """The kernel's parameter vector."""
+    if abs(disturbance.phi) >= limits.w_max:
+        raise ValueError(f"heading disturbance {abs(disturbance.phi)} rad/s must be below w_max {limits.w_max} rad/s "
+                         "(otherwise the heading cannot be controlled)")
     par = np.zeros(kernels.N_PAR)
     par[[kernels.V_MAX, kernels.W_MAX, kernels.A_MAX]] = limits.v_max, limits.w_max, limits.a_max
     par[[kernels.D_XY, kernels.D_PHI]] = abs(disturbance.xy), abs(disturbance.phi)
     par[kernels.CAP], par[kernels.MODE], par[kernels.TAU_SCALE] = cap, mode, TAU_SCALE
     par[[kernels.GOAL_X, kernels.GOAL_Y, kernels.GOAL_R]] = goal
-    # columns whose feet a step can reach: TTR's straight step goes LONG_CELLS cells
-    par[kernels.REACH] = int(np.ceil(LONG_CELLS)) if mode == kernels.TTR else 1
     return par
 
 
@@ -69,22 +70,19 @@ def _quadrants(grid: StateGrid):
 
 
 def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
-    """Per v node: the step tau (foot within one cell on every axis), speed and slab coordinates."""
+    """Per v node: the step tau (foot within one cell on every axis), speed, slab coordinates and lattice taus."""
     lo, h, nv = grid.lo_array, grid.spacing, grid.shape[2]
     v = grid.axes[2]
     v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
     d_xy, d_phi = par[kernels.D_XY], par[kernels.D_PHI]
     vel = np.clip(v, 0.0, v_max)
     with np.errstate(divide="ignore"):
-        tau = np.minimum.reduce([np.full(nv, h[3] / (w_max + d_phi)), np.full(nv, h[2] / a_max),
+        tau = np.minimum.reduce([np.full(nv, h[3] / (w_max - d_phi)), np.full(nv, h[2] / a_max),
                                  min(h[0], h[1]) / (vel + d_xy)]) * par[kernels.TAU_SCALE]
     t = np.where(np.isfinite(tau), tau, 0.0)
     tab = np.zeros((nv, kernels.N_TAB))
     tab[:, kernels.T_TAU], tab[:, kernels.T_VEL] = tau, vel
-    with np.errstate(divide="ignore"):
-        long = LONG_CELLS * min(h[0], h[1]) / (vel + d_xy)
-    usable = (par[kernels.MODE] == kernels.TTR) & (vel > 0.0) & (d_phi <= w_max) & (long > tau)
-    tab[:, kernels.T_LONG] = np.where(usable, long, np.inf)
+    _lattice_taus(tab, v, vel, h, par)
     bv = np.clip(np.arange(nv) - 1, 0, nv - 3)
     tab[:, kernels.T_BV] = bv
     v_lo, v_hi = max(0.0, lo[2]), min(v_max, grid.hi[2])
@@ -92,13 +90,67 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
         rv = np.clip((np.clip(v + t * a, v_lo, v_hi) - lo[2]) / h[2] - bv, 0.0, 2.0)
         k = np.minimum(np.floor(rv), 1.0)
         tab[:, kernels.T_KA + ai], tab[:, kernels.T_FA + ai] = k, rv - k
-    for si, s in enumerate((-1.0, 1.0)):
-        cancel = np.clip(-s * d_phi, -w_max, w_max)
-        for wi, w in enumerate((-w_max, cancel, w_max)):
-            rp = np.clip(t * (w + s * d_phi) / h[3] + 1.0, 0.0, 2.0)
-            m = np.minimum(np.floor(rp), 1.0)
-            tab[:, kernels.T_MW + 3 * si + wi], tab[:, kernels.T_FW + 3 * si + wi] = m, rp - m
+    # min over w, max over dphi of p (w + dphi) is -|p| (w_max - d_phi) (TTC: the reverse): the disturbance
+    # only takes turn authority away, so the game over the heading is a choice of net rate
+    for wi, w in enumerate((d_phi - w_max, 0.0, w_max - d_phi)):
+        rp = np.clip(t * w / h[3] + 1.0, 0.0, 2.0)
+        m = np.minimum(np.floor(rp), 1.0)
+        tab[:, kernels.T_MW + wi], tab[:, kernels.T_FW + wi] = m, rp - m
     return tab
+
+
+def _lattice_taus(tab, v, vel, h, par):
+    """Fill the lattice steps' taus (inf where a step does not apply; only TTR uses them)."""
+    w_max, a_max, d_xy, d_phi = par[kernels.W_MAX], par[kernels.A_MAX], par[kernels.D_XY], par[kernels.D_PHI]
+    ttr = par[kernels.MODE] == kernels.TTR
+    with np.errstate(divide="ignore"):
+        long = LONG_CELLS * min(h[0], h[1]) / (vel + d_xy)
+    tab[:, kernels.T_LONG] = np.where(ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf)
+    tab[:, kernels.T_ARC] = h[3] / (w_max - d_phi) if ttr else np.inf
+    physical = (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
+    up = np.append(physical[:-1] & physical[1:], False)
+    down = np.insert(physical[1:] & physical[:-1], 0, False)
+    mix = max(h[2] / a_max, h[3] / (w_max - d_phi))  # one v node and one phi slice, one control at its limit
+    tab[:, kernels.T_MIX_UP] = np.where(ttr & up, mix, np.inf)
+    tab[:, kernels.T_MIX_DOWN] = np.where(ttr & down, mix, np.inf)
+
+
+def reach_cells(tab, h, par) -> int:
+    """Columns (per xy axis) a node's update can read: the longest step's foot, rounded up."""
+    speed = tab[:, kernels.T_VEL] + par[kernels.D_XY]
+    lengths = [speed * tab[:, kernels.T_TAU]]
+    for col in (kernels.T_LONG, kernels.T_ARC, kernels.T_MIX_UP, kernels.T_MIX_DOWN):
+        t = np.where(np.isfinite(tab[:, col]), tab[:, col], 0.0)
+        lengths.append(speed * t + 0.5 * par[kernels.A_MAX] * t * t)
+    return int(np.ceil(np.max(lengths) / min(h[0], h[1]) - 1e-9))
+
+
+def heading_table(grid: StateGrid, tab: np.ndarray) -> np.ndarray:
+    """Per phi slice: cos, sin and the one-slice turns' displacements (kernels.H_*)."""
+    phi, h = grid.axes[3], grid.spacing[3]
+    heads = np.zeros((len(phi), kernels.N_HEAD))
+    heads[:, kernels.H_COS], heads[:, kernels.H_SIN] = np.cos(phi), np.sin(phi)
+    for col, tau_col in ((kernels.H_ARC, kernels.T_ARC), (kernels.H_MIX, kernels.T_MIX_UP)):
+        taus = tab[np.isfinite(tab[:, tau_col]), tau_col]
+        if taus.size:
+            _turns(heads, col, phi, h, taus[0])
+    return heads
+
+
+def _turns(heads, col, phi, h, tau):
+    """Turning one slice right, left over tau: displacement at tau / 2 and tau per unit speed and unit acceleration.
+
+    From x' = (v + a t) cos(phi + w t), y' = (v + a t) sin(phi + w t), integrated exactly.
+    """
+    for si, turn in enumerate((-1.0, 1.0)):
+        w = turn * h / tau
+        for j, t in enumerate((0.5 * tau, tau)):
+            end = phi + w * t
+            c = col + 8 * si + 4 * j
+            heads[:, c] = (np.sin(end) - np.sin(phi)) / w
+            heads[:, c + 1] = (np.cos(phi) - np.cos(end)) / w
+            heads[:, c + 2] = t * np.sin(end) / w + (np.cos(end) - np.cos(phi)) / w**2
+            heads[:, c + 3] = -t * np.cos(end) / w + (np.sin(end) - np.sin(phi)) / w**2
 
 
 def _room(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
@@ -110,17 +162,17 @@ def _room(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
 
 def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     """Sweep until the max change is at most tol; returns the stats dict."""
-    phi = grid.axes[3]
-    cosp, sinp = np.cos(phi), np.sin(phi)
     slices, counts, signs = _quadrants(grid)
     lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
+    heads = heading_table(grid, tab)
+    par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
     dirty_prev = np.ones(grid.shape[:2], bool)
     start = time.perf_counter()
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
         dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
-        change = kernels.sweep(values, active, free, clear, room, lo, step, par, tab, cosp, sinp, slices, counts,
-                               signs, bool(it % 2), dirty_prev, dirty_cur, tol)
+        change = kernels.sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, counts, signs,
+                               bool(it % 2), dirty_prev, dirty_cur, tol)
         dirty_prev = dirty_cur.any(axis=0)
         it += 1
     seconds = time.perf_counter() - start

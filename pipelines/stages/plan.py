@@ -9,7 +9,7 @@ from pipelines.store import Artifact, Store
 
 # Format versions, part of every key: bump a stage's when its output changes for the same config
 # (compute-values 2: the TTR solver's long straight step), so old artifacts are not reused.
-VERSIONS = {"compute-values": 2, "generate": 1, "train": 1, "evaluate": 1}
+VERSIONS = {"compute-values": 3, "generate": 1, "train": 1, "evaluate": 1}
 
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}

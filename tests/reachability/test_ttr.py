@@ -57,6 +57,38 @@ def test_turning_around_costs_more_than_facing(open_ttr):
     assert away > facing + 2.0  # a U-turn at 1.1 rad/s and re-acceleration
 
 
+def _turn_then_straight(x, y, phi, turn):
+    """Dubins-style time at v_max: turn at w_max (turn +1 left, -1 right) until facing the goal, then straight on."""
+    r = LIM.v_max / LIM.w_max
+    th = np.linspace(0.0, 2.0 * np.pi, 100001)
+    h = phi + turn * th
+    px = x + turn * r * (np.sin(h) - np.sin(phi))
+    py = y - turn * r * (np.cos(h) - np.cos(phi))
+    gx, gy = GOAL[0] - px, GOAL[1] - py
+    cross, dot = np.cos(h) * gy - np.sin(h) * gx, np.cos(h) * gx + np.sin(h) * gy
+    k = np.flatnonzero((np.sign(cross[1:]) != np.sign(cross[:-1])) & (dot[1:] > 0.0))[0] + 1
+    return (r * th[k] + np.hypot(gx[k], gy[k]) - RADIUS) / LIM.v_max
+
+
+def test_full_speed_turns_match_dubins_paths(open_ttr):
+    # the goal to the side: turning at full speed, then straight on, is the optimum (to within the
+    # little slowing down can save); the turning circles stay clear of the box edge
+    states = [(3.8, 1.5, np.pi / 2), (3.8, 1.5, -np.pi / 2), (4.0, 1.0, np.pi / 4)]
+    want = [min(_turn_then_straight(*s, 1), _turn_then_straight(*s, -1)) for s in states]
+    got = open_ttr["none"].interpolate([(x, y, LIM.v_max, phi) for x, y, phi in states])
+    assert np.allclose(got, want, rtol=0.03)
+    # the goal behind: slowing down for a tighter turn may beat the constant-speed path, never lose to it
+    behind = (3.0, 2.5, 0.0)
+    assert open_ttr["none"].interpolate([(3.0, 2.5, LIM.v_max, 0.0)])[0] <= 1.03 * min(
+        _turn_then_straight(*behind, 1), _turn_then_straight(*behind, -1))
+
+
+def test_heading_disturbance_beyond_the_turn_rate_raises(open_grid):
+    free = np.ones(open_grid.shape[:2], bool)
+    with pytest.raises(ValueError, match="heading disturbance 1.2 rad/s must be below w_max 1.1"):
+        solve_ttr(open_grid, free, GOAL, RADIUS, disturbance=Disturbance(0.05, 1.2))
+
+
 def test_goal_outside_or_in_obstacle_raises(open_grid):
     free = np.ones(open_grid.shape[:2], bool)
     with pytest.raises(ValueError, match="outside the grid"):
