@@ -138,18 +138,25 @@ def bench_hj_door_room(shape):
     grid = StateGrid((0.0, 0.0, 0.0, -np.pi), (10.0, 10.0, CarLimits().v_max, np.pi), shape)
     xs, ys = grid.xy_nodes()
     clearance = door_room_clearance(xs, ys)
+    solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance, max_iterations=1)  # compile
     mine = solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance)
     start = time.perf_counter()
     ref = hj_door_ttr(shape, goal, radius)
     hj_seconds = time.perf_counter() - start
-    both = np.isfinite(ref) & (mine.values < mine.cap) & (ref > 1.0) & (clearance > 0)[:, :, None, None]
-    rel = (mine.values[both] - ref[both]) / ref[both]
-    only = (np.isfinite(ref) != (mine.values < mine.cap)) & (clearance > 0)[:, :, None, None]
+    free = (clearance > 0)[:, :, None, None]
+    ours, theirs = free & (mine.values < mine.cap), free & np.isfinite(ref)
+    both = ours & theirs & (ref > 1.0)
+    rel = np.where(both, (mine.values - ref) / np.where(both, ref, 1.0), np.nan)
+    by_speed = " ".join(f"{np.nanmean(rel[:, :, k]):+.3f}" for k in range(shape[2]))
+    flat = rel[both]
     print(f"door room {shape}: ours {mine.stats['seconds']:.2f} s ({mine.stats['iterations']} iterations), "
-          f"hj_reachability {hj_seconds:.1f} s, speed ratio {hj_seconds / mine.stats['seconds']:.0f}x; "
-          f"TTR relative difference over {both.sum()} states reached by both (TTR > 1 s): mean {rel.mean():+.3f}, "
-          f"mean abs {np.abs(rel).mean():.3f}, worst {rel[np.argmax(np.abs(rel))]:+.3f}; "
-          f"reached by one only: {only.sum()}")
+          f"hj_reachability {hj_seconds:.1f} s, speed ratio {hj_seconds / mine.stats['seconds']:.0f}x\n"
+          f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): mean {flat.mean():+.3f}, "
+          f"mean abs {np.abs(flat).mean():.3f}, worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
+          f"  mean by speed (v = 0 .. v_max): {by_speed}\n"
+          f"  reached by ours only: {(ours & ~theirs).sum()} (median clearance "
+          f"{np.median(np.broadcast_to(clearance[:, :, None, None], shape)[ours & ~theirs]) if (ours & ~theirs).any() else 0:.2f} m), "
+          f"by hj_reachability only: {(theirs & ~ours).sum()}")
 
 
 def main():

@@ -13,7 +13,7 @@ from pipelines.reachability.grid import StateGrid
 from pipelines.reachability.value_function import ValueFunction
 
 TAU_SCALE = 1.0  # the step moves the foot at most one cell along each axis
-LONG_CELLS = 3.0  # TTR's straight step moves the foot at most this many cells along each axis
+LONG_CELLS = 2.0  # TTR's straight step moves the foot at most this many cells along each axis
 
 
 def node_clearance(free: np.ndarray, spacing_xy) -> np.ndarray:
