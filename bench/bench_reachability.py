@@ -5,6 +5,7 @@ Run: .venv/bin/python bench/bench_reachability.py [--skip-hj] [--hj-large] [--hj
 
 from __future__ import annotations
 
+import resource
 import sys
 import time
 
@@ -30,12 +31,15 @@ def bench_ttr_window():
     xs, ys = grid.xy_nodes()
     free = rooms(xs, ys, 12.0, 10.0)
     solve_ttr(StateGrid.window((0, 2), (0, 2), 0.1), np.ones((21, 21), bool), (1, 1), 0.1)  # compile
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     vf = solve_ttr(grid, free, (2.0, 2.0), 0.1)
+    grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss) * 1024  # ru_maxrss is in KiB on Linux
     s = vf.stats
     reached = (vf.values < vf.cap)[free].mean()
     print(f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {s['seconds']:.2f} s, "
           f"{s['iterations']} iterations, final change {s['final_change']:.4f} s, "
-          f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% of free states")
+          f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% of free states; "
+          f"peak memory grew {grown / vf.values.nbytes:.1f} x the value array ({vf.values.nbytes / 2**20:.0f} MiB)")
 
 
 def bench_ttc_scaling():

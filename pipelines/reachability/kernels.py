@@ -36,9 +36,10 @@ H_COS, H_SIN, H_ARC, H_MIX, N_HEAD = 0, 1, 2, 18, 34
 # made convergence creep
 N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
+ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _cell(q, lo, h, n):
     """Cell index (clamped to the grid) and fraction of coordinate q on an axis of n nodes."""
     f = (q - lo) / h
@@ -46,13 +47,13 @@ def _cell(q, lo, h, n):
     return j, min(max(f - j, 0.0), 1.0)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _norm(a, b):
     """Length of (a, b)."""
     return np.sqrt(a * a + b * b)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def clearance_at(clear, lo, step, px, py):
     """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
     nx, ny = clear.shape
@@ -64,7 +65,7 @@ def clearance_at(clear, lo, step, px, py):
     return min(c, box)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _difference(c, p, m, has_c, has_p, has_m, h):
     """Central difference when both neighbours are usable, else one-sided; 0 if neither works."""
     if has_p and has_m:
@@ -76,7 +77,7 @@ def _difference(c, p, m, has_c, has_p, has_m, h):
     return 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _value_gradient_xy(values, free, ix, iy, iv, ip, step, unknown):
     """xy gradient of V at a node from free neighbours whose value is below `unknown`."""
     nx, ny = free.shape
@@ -90,7 +91,7 @@ def _value_gradient_xy(values, free, ix, iy, iv, ip, step, unknown):
     return gx, gy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _clearance_gradient(clear, ix, iy, step):
     """Central-difference gradient of the clearance field at a node."""
     nx, ny = clear.shape
@@ -101,7 +102,7 @@ def _clearance_gradient(clear, ix, iy, step):
     return gx, gy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def goal_hit_fraction(x, y, px, py, gx, gy, r):
     """Smallest t in [0, 1] where the segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
     dx, dy, ox, oy = px - x, py - y, x - gx, y - gy
@@ -117,7 +118,7 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
     return t if 0.0 <= t <= 1.0 else -1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap, ttc):
     """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC).
 
@@ -140,7 +141,7 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap
     return gx / g, gy / g
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _ghost_source(free, jx, jy, cx, cy):
     """Cell corner (dx, dy) standing in for the obstacle corner (cx, cy): an edge neighbour if free."""
     if free[jx + 1 - cx, jy + cy]:
@@ -150,7 +151,7 @@ def _ghost_source(free, jx, jy, cx, cy):
     return 1 - cx, 1 - cy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
     """Bilinear weights on the foot cell's free corners (dx + 2 dy); False if none is free.
 
@@ -182,7 +183,7 @@ def _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
     return True
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights):
     """xy interpolation at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
 
@@ -208,7 +209,7 @@ def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed
     return w_self
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
     """True if the speed toward the nearest wall cannot be braked within the foot's clearance."""
     gx, gy = _clearance_gradient(clear, ix, iy, step)
@@ -219,13 +220,13 @@ def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
     return closing > 0.0 and closing * closing > 2.0 * a_max * max(c_foot, 0.0)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _row_weight(r, k, f):
     """Weight of slab row (or column) r in a linear interpolation between k and k + 1 at fraction f."""
     return 1.0 - f if r == k else (f if r == k + 1 else 0.0)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _game(slab, w_self, k_self, tab, iv, ttc, cap):
     """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
 
@@ -254,7 +255,7 @@ def _game(slab, w_self, k_self, tab, iv, ttc, cap):
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
     """Hit time (TTC) or cap (TTR) if the step leaves free space; -1 if it stays free."""
     c1 = clearance_at(clear, lo, step, px, py)
@@ -268,7 +269,7 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
     return t * tau
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _path_blocked(clear, lo, step, x, y, px, py):
     """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space."""
     n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
@@ -279,7 +280,7 @@ def _path_blocked(clear, lo, step, x, y, px, py):
     return False
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py, ix, iy, iv, ip, jv, jp, near_goal,
                   room, weights):
     """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes jv, jp in v, phi.
@@ -318,7 +319,7 @@ def _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py,
     return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
     """Lattice step c: tau, displacement at tau / 2 and at tau before the xy disturbance, and the v, phi nodes it lands on.
 
@@ -344,7 +345,7 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
             iv + 1 - 2 * down, jp)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy,
                    weights):
     """Best TTR over the steps that land on v and phi nodes (the control cancels the heading disturbance).
@@ -370,7 +371,7 @@ def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix,
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
 
@@ -421,7 +422,7 @@ def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv
     return min(cap, best, straight)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
     """True if any column within r columns (on each axis) changed last iteration or in this one."""
     nx, ny = dirty_prev.shape
@@ -432,7 +433,7 @@ def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model=ERRORS)
 def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads, slices, count, sx, sy,
                     reverse, dirty_prev, dirty_cur, lock_eps):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
@@ -471,7 +472,7 @@ def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads
 PHASES = np.array([[0, 3], [1, 2]], np.int64)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model=ERRORS)
 def sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, counts, signs, reverse,
           dirty_prev, dirty_cur, lock_eps):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
