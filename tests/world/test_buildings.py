@@ -13,13 +13,13 @@ from pipelines.world.buildings import Building, building_fingerprint, load_build
 from pipelines.world.occupancy import MapError
 
 REPO = Path(__file__).resolve().parents[2]
-SHARED = REPO.parent / "shared"
+DATA = REPO / "tests" / "data"  # maps/: the ROS navigation stack's real maps
 
 
 @pytest.fixture
 def depot_copy(tmp_path):
     for name in ("depot.yaml", "depot.pgm"):
-        shutil.copy(SHARED / "maps" / name, tmp_path / name)
+        shutil.copy(DATA / "maps" / name, tmp_path / name)
     return tmp_path
 
 
@@ -51,7 +51,7 @@ def test_named_procedural_entry_with_defaults():
 
 
 def test_rosmap_entry_relative_to_base_dir():
-    b = load_building({"rosmap": "maps/tb3_sandbox.yaml"}, SHARED)
+    b = load_building({"rosmap": "maps/tb3_sandbox.yaml"}, DATA)
     assert b.name == "tb3_sandbox" and b.source == "rosmap" and b.rooms is None
     assert b.map.unknown.any() and b.map.resolution == 0.05
 
@@ -87,7 +87,7 @@ def test_scene_extrudes_the_map_when_there_is_no_mesh(monkeypatch):
 ])
 def test_bad_entries_name_the_entry(entry, message):
     with pytest.raises(MapError, match=message) as err:
-        load_building(entry, SHARED)
+        load_building(entry, DATA)
     assert "building entry" in str(err.value)
 
 

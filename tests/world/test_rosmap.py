@@ -1,4 +1,4 @@
-"""ROS map_server maps: the shared real maps, hand-written PGM/PNG images, and errors."""
+"""ROS map_server maps: real maps of the ROS navigation stack, hand-written PGM/PNG images, and errors."""
 
 from pathlib import Path
 
@@ -11,7 +11,7 @@ from pipelines.world.occupancy import MapError
 from pipelines.world.rosmap import PAD, load_rosmap
 
 REPO = Path(__file__).resolve().parents[2]
-MAPS = REPO.parent / "shared" / "maps"
+MAPS = REPO / "tests" / "data" / "maps"  # the ROS navigation stack's real maps
 
 # 6 columns x 5 rows; row 0 is the top of the map. 0 = occupied, 205 = unknown, 254 = free.
 PIXELS = np.full((5, 6), 254, np.uint8)
@@ -82,7 +82,7 @@ def test_defaults_apply_when_thresholds_are_missing(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["depot", "warehouse", "tb3_sandbox"])
-def test_shared_real_maps_load(name):
+def test_real_maps_load(name):
     meta = yaml.safe_load((MAPS / f"{name}.yaml").read_text())
     p = (255.0 - np.asarray(Image.open(MAPS / meta["image"]), float)) / 255.0
     m = load_rosmap(MAPS / f"{name}.yaml")
