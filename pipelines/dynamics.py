@@ -56,7 +56,6 @@ class Plan:
         return cls(u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), waypoint)
 
 
-
 def to_robot_frame(states: np.ndarray, point: np.ndarray) -> np.ndarray:
     """A world point (x, y) in the robot frame (x forward, y left) of each state (N x 4): N x 2."""
     d = np.asarray(point, float) - states[:, :2]

@@ -20,8 +20,8 @@ import numba
 import numpy as np
 
 # par layout (float64 array)
-V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, TAU_SCALE, REACH = range(12)
-N_PAR = 12
+V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, REACH = range(11)
+N_PAR = 11
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
 # fraction, then per net heading rate (3): slab column and fraction, then the taus of the lattice
 # steps (inf where there is none): long straight, arc, speed up or slow down while turning

@@ -12,7 +12,6 @@ from pipelines.reachability import kernels
 from pipelines.reachability.grid import StateGrid
 from pipelines.reachability.value_function import ValueFunction
 
-TAU_SCALE = 1.0  # the step moves the foot at most one cell along each axis
 LONG_CELLS = 2.0  # TTR's straight step moves the foot at most this many cells along each axis
 
 
@@ -49,7 +48,7 @@ def _params(limits: CarLimits, disturbance: Disturbance, cap: float, mode: float
     par = np.zeros(kernels.N_PAR)
     par[[kernels.V_MAX, kernels.W_MAX, kernels.A_MAX]] = limits.v_max, limits.w_max, limits.a_max
     par[[kernels.D_XY, kernels.D_PHI]] = abs(disturbance.xy), abs(disturbance.phi)
-    par[kernels.CAP], par[kernels.MODE], par[kernels.TAU_SCALE] = cap, mode, TAU_SCALE
+    par[kernels.CAP], par[kernels.MODE] = cap, mode
     par[[kernels.GOAL_X, kernels.GOAL_Y, kernels.GOAL_R]] = goal
     return par
 
@@ -78,7 +77,7 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     vel = np.clip(v, 0.0, v_max)
     with np.errstate(divide="ignore"):
         tau = np.minimum.reduce([np.full(nv, h[3] / (w_max - d_phi)), np.full(nv, h[2] / a_max),
-                                 min(h[0], h[1]) / (vel + d_xy)]) * par[kernels.TAU_SCALE]
+                                 min(h[0], h[1]) / (vel + d_xy)])
     t = np.where(np.isfinite(tau), tau, 0.0)
     tab = np.zeros((nv, kernels.N_TAB))
     tab[:, kernels.T_TAU], tab[:, kernels.T_VEL] = tau, vel
@@ -176,8 +175,8 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
         dirty_prev = dirty_cur.any(axis=0)
         it += 1
     seconds = time.perf_counter() - start
-    return {"iterations": it, "final_change": float(change), "seconds": seconds,
-            "nodes_per_second": grid.n_nodes / max(seconds, 1e-9)}
+    return {"iterations": it, "final_change": float(change), "converged": bool(change <= tol),
+            "seconds": seconds, "nodes_per_second": grid.n_nodes / max(seconds, 1e-9)}
 
 
 def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLimits = CarLimits(),

@@ -16,7 +16,6 @@ from pipelines.stages.units import Unit, run_units
 from pipelines.store import TASKS, Artifact, write_json_atomic
 
 VALUES = "values.zarr"
-TOLERANCE_S = 0.01  # the solvers' default stopping change (s)
 
 
 def run(session, force: bool = False):
@@ -52,7 +51,7 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
             "buildings": {b.name: split for split, b in buildings}, "pictures": pictures,
         }, cfg.to_dict(), {})
     wall = time.perf_counter() - start
-    capped = [n for n, r in report.results.items() if r["stats"]["final_change"] > TOLERANCE_S]
+    capped = [n for n, r in report.results.items() if not r["stats"]["converged"]]
     line = (report.line(f"compute-values [{variant}]", art.key)
             + f", {len(kept)} tasks kept, {len(dropped)} unreachable, {wall:.1f} s: {art.path}")
     if capped:  # the solver stopped at its iteration limit: say so rather than hide it
@@ -245,7 +244,7 @@ def _reachable(tasks: list[dict], results: dict) -> tuple[list[dict], list[dict]
 
 def _plain(stats: dict) -> dict:
     """Solver statistics as JSON-safe numbers."""
-    return {k: (float(v) if isinstance(v, (np.floating, float)) else
+    return {k: (v if isinstance(v, bool) else float(v) if isinstance(v, (np.floating, float)) else
                 int(v) if isinstance(v, (np.integer, int)) else v) for k, v in stats.items()}
 
 

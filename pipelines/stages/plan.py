@@ -8,7 +8,7 @@ from pipelines.config import Config
 from pipelines.store import Artifact, Store
 
 # Format versions, part of every key: bump a stage's when its output changes for the same config
-# (compute-values 2: the TTR solver's long straight step), so old artifacts are not reused.
+# (compute-values 3: the TTR solver's lattice steps), so old artifacts are not reused.
 VERSIONS = {"compute-values": 3, "generate": 1, "train": 1, "evaluate": 1}
 
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).

@@ -134,3 +134,10 @@ def test_parallel_sweeps_are_deterministic(open_grid):
     numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
     runs = [solve_ttr(open_grid, free, GOAL, RADIUS).values for _ in range(3)]
     assert all(np.array_equal(runs[0], r) for r in runs[1:])
+
+
+def test_stats_say_whether_the_sweeps_converged(open_grid, open_ttr):
+    assert open_ttr["dist"].stats["converged"] and open_ttr["dist"].stats["final_change"] <= 0.01
+    free = np.ones(open_grid.shape[:2], bool)
+    cut = solve_ttr(open_grid, free, GOAL, RADIUS, max_iterations=1)
+    assert cut.stats["iterations"] == 1 and not cut.stats["converged"]
