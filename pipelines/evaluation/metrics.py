@@ -3,7 +3,11 @@
 Episodes are the JSON form of `simulation.episode.EpisodeResult` (dicts). Smoothness is measured
 on the linear speed of the state trajectory, `states[:, 2]`: the speed actually driven, starting
 at the initial speed (the applied `controls[:, 0]` equals `states[1:, 2]`). Rates are percent;
-spreads are population standard deviations (ddof=0).
+spreads are population standard deviations (ddof=0). Success rates count every task an agent
+was given (collisions and timeouts included) and carry a 95% Wilson score interval, in percent
+(None where there are no tasks). Time, acceleration and jerk are averaged over the tasks that every
+network agent (a name not starting with "expert-"; all agents when there is none) solved; the
+`paired` section compares a reference agent with every other on the tasks both ran (exact McNemar).
 """
 
 from __future__ import annotations
@@ -14,15 +18,19 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pipelines.dynamics import DT
+from pipelines.evaluation.paper import REACHABILITY
+from pipelines.evaluation.stats import mcnemar_exact, wilson_interval
 
 FORMAT = "reachnav.metrics"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 OUTCOMES = ("success", "collision", "timeout")
 BINS = ("hard", "medium", "easy")
 HARD_BELOW_M = 0.2  # hard: d < 0.2 m
 EASY_ABOVE_M = 0.3  # easy: d > 0.3 m; medium: 0.2 <= d <= 0.3 (the paper's Fig. 3 caption)
 SPEED_SIGNAL = "states[:, 2]"
 SMOOTHNESS = ("time_s", "acceleration", "jerk")
+EXPERT_PREFIX = "expert-"
+CONFIDENCE = 0.95
 
 
 def mean_abs_acceleration(speeds, dt: float = DT) -> float:
@@ -115,29 +123,83 @@ def _mean_std(values: Sequence[float]) -> dict:
     return {"mean": float(a.mean()), "std": float(a.std()), "n": int(a.size)}
 
 
+def wilson_pct(successes: int, n: int) -> list[float] | None:
+    """The 95% Wilson interval of successes / n as [lo, hi] percent; None when n == 0."""
+    if n == 0:
+        return None
+    return [100.0 * x for x in wilson_interval(successes, n, CONFIDENCE)]
+
+
 def _outcome_pct(records: Sequence[dict]) -> dict:
-    """Percent of records per outcome, and their count."""
+    """Percent of records per outcome, their count, the successes and the success interval."""
     n = len(records)
-    pct = {f"{o}_pct": (100.0 * sum(r["outcome"] == o for r in records) / n if n else None)
-           for o in OUTCOMES}
-    return {"n_episodes": n, **pct}
+    counts = {o: sum(r["outcome"] == o for r in records) for o in OUTCOMES}
+    pct = {f"{o}_pct": (100.0 * counts[o] / n if n else None) for o in OUTCOMES}
+    return {"n_episodes": n, **pct, "n_success": counts["success"],
+            "success_ci95_pct": wilson_pct(counts["success"], n)}
 
 
-def common_successes(tables: Mapping[str, Mapping[str, dict]]) -> list[str]:
-    """Task ids (str) that every agent solved, sorted."""
-    sets = [{k for k, r in t.items() if r["outcome"] == "success"} for t in tables.values()]
+def network_agents(agents: Sequence[str]) -> list[str]:
+    """The agents whose name does not start with 'expert-'; all of them when there is none."""
+    nets = [a for a in agents if not str(a).startswith(EXPERT_PREFIX)]
+    return nets or list(agents)
+
+
+def common_successes(tables: Mapping[str, Mapping[str, dict]],
+                     agents: Sequence[str] | None = None) -> list[str]:
+    """Task ids (str) that every one of agents (default: every agent in tables) solved, sorted."""
+    names = list(tables) if agents is None else list(agents)
+    sets = [{k for k, r in tables[a].items() if r["outcome"] == "success"} for a in names]
     return sorted(set.intersection(*sets)) if sets else []
 
 
+def _success_bin(table: Mapping[str, dict], keys: Sequence[str]) -> dict:
+    """Success percent, task count, successes and interval over the tasks keys."""
+    n = len(keys)
+    wins = sum(table[k]["outcome"] == "success" for k in keys)
+    return {"success_pct": 100.0 * wins / n if n else None, "n": n, "n_success": wins,
+            "ci95_pct": wilson_pct(wins, n)}
+
+
 def _by_difficulty(table: Mapping[str, dict], difficulty: Mapping[str, str | None]) -> dict:
-    """Success percent and task count per bin, plus the number of tasks without a bin."""
-    out = {}
-    for b in BINS:
-        rows = [r for k, r in table.items() if difficulty.get(k) == b]
-        wins = sum(r["outcome"] == "success" for r in rows)
-        out[b] = {"success_pct": 100.0 * wins / len(rows) if rows else None, "n": len(rows)}
+    """Success per bin (see `_success_bin`), plus the number of tasks without a bin."""
+    out = {b: _success_bin(table, [k for k in table if difficulty.get(k) == b]) for b in BINS}
     out["unbinned"] = sum(difficulty.get(k) is None for k in table)
     return out
+
+
+def _pair_counts(ref: Mapping[str, dict], other: Mapping[str, dict], keys: Sequence[str]) -> dict:
+    """Paired outcome counts on keys, the success difference (points) and the McNemar p-value."""
+    won = [(ref[k]["outcome"] == "success", other[k]["outcome"] == "success") for k in keys]
+    n = len(won)
+    both = sum(r and o for r, o in won)
+    ref_only = sum(r and not o for r, o in won)
+    other_only = sum(o and not r for r, o in won)
+    return {"n_tasks": n, "both": both, "reference_only": ref_only, "other_only": other_only,
+            "neither": n - both - ref_only - other_only,
+            "difference_pct": 100.0 * (ref_only - other_only) / n if n else None,
+            "p_value": mcnemar_exact(ref_only, other_only)}
+
+
+def paired(tables: Mapping[str, Mapping[str, dict]], difficulty: Mapping[str, str | None],
+           reference: str = REACHABILITY) -> dict | None:
+    """reference against each other agent on the tasks both ran, overall and per bin; or None."""
+    if reference not in tables:
+        return None
+    ref = tables[reference]
+    against = {}
+    for agent, table in tables.items():
+        if agent == reference:
+            continue
+        keys = sorted(set(ref) & set(table))
+        row = _pair_counts(ref, table, keys)
+        row["by_difficulty"] = {b: _pair_counts(ref, table, [k for k in keys
+                                                             if difficulty.get(k) == b])
+                                for b in BINS}
+        row["by_difficulty"]["unbinned"] = sum(difficulty.get(k) is None for k in keys)
+        against[agent] = row
+    return {"reference": reference, "test": "exact two-sided McNemar (binomial, p = 0.5)",
+            "against": against}
 
 
 def _records(results: Mapping[str, Sequence[Mapping]], dt: float) -> dict[str, list[dict]]:
@@ -147,23 +209,31 @@ def _records(results: Mapping[str, Sequence[Mapping]], dt: float) -> dict[str, l
 
 
 def aggregate(results: Mapping[str, Sequence[Mapping]],
-              expert_difficulty: Mapping | None = None, dt: float = DT) -> dict:
-    """Per-agent outcome rates, smoothness over the tasks every agent solved, success by bin.
+              expert_difficulty: Mapping | None = None, dt: float = DT,
+              reference: str = REACHABILITY) -> dict:
+    """Per-agent outcome rates with intervals, smoothness, success by bin, the paired comparison.
 
     results maps agent -> episode dicts or `episode_metrics` records; expert_difficulty maps
-    task_id -> the expert's minimum obstacle distance (None: no bin).
+    task_id -> the expert's minimum obstacle distance (None: no bin). Smoothness is averaged over
+    the tasks every agent of `common_success_agents` (the network agents) solved; an agent outside
+    that set averages over those of these tasks it solved too (its `n` says how many).
     """
     tables = {a: _by_task(a, rs) for a, rs in _records(results, dt).items()}
-    common = common_successes(tables)
+    defining = network_agents(list(tables))
+    common = common_successes(tables, defining)
     difficulty = {str(k): difficulty_bin(d) for k, d in (expert_difficulty or {}).items()}
     agents = {}
     for agent, table in tables.items():
         row = _outcome_pct(list(table.values()))
+        solved = [t for t in common if t in table and table[t]["outcome"] == "success"]
         for key in SMOOTHNESS:
-            row[key] = _mean_std([table[t][key] for t in common])
+            row[key] = _mean_std([table[t][key] for t in solved])
         row["by_difficulty"] = _by_difficulty(table, difficulty)
         agents[agent] = row
-    return {"common_success_tasks": len(common), "common_task_ids": common, "agents": agents}
+    return {"common_success_tasks": len(common), "common_task_ids": common,
+            "common_success_agents": defining,
+            "success_interval": {"method": "wilson", "confidence": CONFIDENCE},
+            "agents": agents, "paired": paired(tables, difficulty, reference)}
 
 
 def sweep(results_by_frequency: Mapping[float, Mapping[str, Sequence[Mapping]]],
@@ -171,21 +241,26 @@ def sweep(results_by_frequency: Mapping[float, Mapping[str, Sequence[Mapping]]],
     """Success percent per agent at each replan frequency (None where an agent was not run)."""
     freqs = sorted(results_by_frequency, key=float)
     agents = list(dict.fromkeys(a for f in freqs for a in results_by_frequency[f]))
-    rows = {a: {"success_pct": [], "n_episodes": []} for a in agents}
+    fields = ("success_pct", "n_episodes", "n_success", "success_ci95_pct")
+    rows = {a: {k: [] for k in fields} for a in agents}
     for f in freqs:
         records = _records(results_by_frequency[f], dt)
         for a in agents:
             stats = _outcome_pct(records.get(a, []))
-            rows[a]["success_pct"].append(stats["success_pct"])
-            rows[a]["n_episodes"].append(stats["n_episodes"])
+            for k in fields:
+                rows[a][k].append(stats[k])
     return {"frequencies_hz": [float(f) for f in freqs], "agents": rows}
 
 
 def metrics_document(results: Mapping[str, Sequence[Mapping]],
                      expert_difficulty: Mapping | None = None,
                      results_by_frequency: Mapping | None = None,
-                     meta: Mapping | None = None, dt: float = DT, path_stride: int = 5) -> dict:
-    """The metrics.json content: per-episode records, the aggregate, the optional sweep."""
+                     meta: Mapping | None = None, dt: float = DT, path_stride: int = 5,
+                     reference: str = REACHABILITY) -> dict:
+    """The metrics.json content: per-episode records, the aggregate, the optional sweep.
+
+    reference: the agent the aggregate's `paired` section compares every other agent with.
+    """
     episodes = {a: [episode_metrics(e, dt, path_stride) for e in eps] for a, eps in results.items()}
     difficulty = {str(k): _none_if_nan(d) for k, d in (expert_difficulty or {}).items()}
     return {
@@ -199,7 +274,7 @@ def metrics_document(results: Mapping[str, Sequence[Mapping]],
         "expert_min_distance_m": difficulty,
         "difficulty": {k: difficulty_bin(d) for k, d in difficulty.items()},
         "episodes": episodes,
-        "aggregate": aggregate(episodes, difficulty, dt),
+        "aggregate": aggregate(episodes, difficulty, dt, reference),
         "sweep": sweep(results_by_frequency, dt) if results_by_frequency else None,
     }
 
