@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Real
 
 import numpy as np
 from scipy import ndimage
@@ -17,7 +18,13 @@ CLUTTER_TRIES = 4  # placement attempts per furniture block
 
 @dataclass(frozen=True)
 class ProceduralSpec:
-    """Parameters of a generated floor plan (metres); the same spec always gives the same plan."""
+    """Parameters of a generated floor plan (metres); the same spec always gives the same plan.
+
+    Door widths follow an office mixture, drawn per door: a share `narrow_door_fraction` uniform in
+    `narrow_door_m` (tight old doors, store rooms), the rest uniform in `door_width_m`. The corridor
+    width is drawn once per building, uniformly in `corridor_width_m` (a single number: that width).
+    Ranges may be given as lists (YAML); they are stored as (low, high) tuples of floats.
+    """
 
     seed: int = 0
     width_m: float = 12.0
@@ -26,33 +33,68 @@ class ProceduralSpec:
     wall_thickness_m: float = 0.15
     min_room_m: float = 2.5
     max_room_m: float = 5.0
-    door_width_m: tuple[float, float] = (0.6, 1.2)
+    door_width_m: tuple[float, float] = (0.8, 1.0)
+    narrow_door_m: tuple[float, float] = (0.6, 0.75)
+    narrow_door_fraction: float = 0.25
     corridor: bool = True
-    corridor_width_m: float = 1.5
+    corridor_width_m: tuple[float, float] = (1.2, 2.5)
     clutter_density: float = 0.08  # fraction of each room's floor covered by furniture
     furniture_m: tuple[float, float] = (0.4, 1.2)  # side lengths of furniture blocks
     robot_radius: float = ROBOT_RADIUS
 
     def __post_init__(self):
-        object.__setattr__(self, "door_width_m", tuple(float(v) for v in self.door_width_m))
-        object.__setattr__(self, "furniture_m", tuple(float(v) for v in self.furniture_m))
+        for name in ("door_width_m", "narrow_door_m", "corridor_width_m", "furniture_m"):
+            object.__setattr__(self, name, self._pair(name, getattr(self, name)))
+        fraction = self.narrow_door_fraction
+        if isinstance(fraction, bool) or not isinstance(fraction, Real):
+            raise MapError(f"procedural spec (seed {self.seed}): narrow_door_fraction must be a "
+                           f"number in [0, 1], got {fraction!r}")
+        object.__setattr__(self, "narrow_door_fraction", float(fraction))
         for problem in self._problems():
             raise MapError(f"procedural spec (seed {self.seed}): {problem}")
 
+    def _pair(self, name: str, value) -> tuple[float, float]:
+        """A (low, high) range from a pair or, for corridor_width_m, one number (a fixed width)."""
+        if name == "corridor_width_m" and isinstance(value, Real) and not isinstance(value, bool):
+            value = (value, value)
+        try:
+            if isinstance(value, str):
+                raise TypeError(name)
+            lo, hi = (float(v) for v in value)
+        except (TypeError, ValueError):
+            raise MapError(f"procedural spec (seed {self.seed}): {name} must be a pair of numbers "
+                           f"(low, high), got {value!r}") from None
+        return lo, hi
+
+    def door_ranges(self) -> dict[str, tuple[float, float]]:
+        """The door width ranges (m) the mixture draws from, by field (a share of 0 or 1 drops one)."""
+        share = self.narrow_door_fraction
+        used = {"door_width_m": share < 1, "narrow_door_m": share > 0}
+        return {name: getattr(self, name) for name, drawn in used.items() if drawn}
+
     def _problems(self):
-        lo, hi = self.door_width_m
+        body = 2 * self.robot_radius + 2 * self.resolution
         if self.resolution <= 0 or self.wall_thickness_m < self.resolution:
             yield "need resolution > 0 and wall_thickness_m >= resolution"
-        if not 2 * self.robot_radius + 2 * self.resolution <= lo <= hi:
-            yield f"door_width_m {self.door_width_m} must be ordered and above the robot's width"
+        if not 0.0 <= self.narrow_door_fraction <= 1.0:
+            yield f"narrow_door_fraction {self.narrow_door_fraction} must lie in [0, 1]"
+        ranges = self.door_ranges()
+        for name in ("door_width_m", "narrow_door_m"):
+            lo, hi = getattr(self, name)
+            if not lo <= hi or (name in ranges and lo < body):
+                yield (f"{name} {getattr(self, name)} must be ordered and at least the robot's width "
+                       f"plus two cells ({body:.2f} m)")
+        lo, hi = min(r[0] for r in ranges.values()), max(r[1] for r in ranges.values())
         if self.min_room_m < hi + 2 * CORNER_MARGIN_M or self.max_room_m < self.min_room_m:
-            yield f"need max_room_m >= min_room_m >= widest door + {2 * CORNER_MARGIN_M} m"
+            yield f"need max_room_m >= min_room_m >= widest door ({hi} m) + {2 * CORNER_MARGIN_M} m"
         if min(self.width_m, self.height_m) < self.min_room_m + 2 * self.wall_thickness_m:
             yield f"a {self.width_m} x {self.height_m} m building cannot hold one {self.min_room_m} m room"
         if not 0.0 <= self.clutter_density < 1.0 or not 0 < self.furniture_m[0] <= self.furniture_m[1]:
             yield "need 0 <= clutter_density < 1 and 0 < furniture_m[0] <= furniture_m[1]"
-        if self.corridor and self.corridor_width_m < lo:
-            yield "corridor_width_m must be at least the narrowest door"
+        c_lo, c_hi = self.corridor_width_m
+        if self.corridor and not lo <= c_lo <= c_hi:
+            yield (f"corridor_width_m {self.corridor_width_m} must be ordered and at least the "
+                   f"narrowest door ({lo} m)")
 
 
 @dataclass(frozen=True)
@@ -63,8 +105,10 @@ class _Cells:
     room: int  # minimum room side
     max_room: int
     door: tuple[int, int]
+    narrow_door: tuple[int, int]
+    narrow_fraction: float
     corner: int
-    corridor: int
+    corridor: tuple[int, int]
     furniture: tuple[int, int]
 
 
@@ -103,9 +147,12 @@ def _to_cells(spec: ProceduralSpec) -> _Cells:
     def n(metres):
         return max(1, round(metres / spec.resolution))
 
+    def pair(metres):
+        return n(metres[0]), n(metres[1])
+
     return _Cells(n(spec.wall_thickness_m), n(spec.min_room_m), n(spec.max_room_m),
-                  (n(spec.door_width_m[0]), n(spec.door_width_m[1])), n(CORNER_MARGIN_M),
-                  n(spec.corridor_width_m), (n(spec.furniture_m[0]), n(spec.furniture_m[1])))
+                  pair(spec.door_width_m), pair(spec.narrow_door_m), spec.narrow_door_fraction,
+                  n(CORNER_MARGIN_M), pair(spec.corridor_width_m), pair(spec.furniture_m))
 
 
 # Rectangles are (x0, y0, x1, y1) half-open cell ranges; rooms and doors are the free rectangles.
@@ -114,7 +161,10 @@ def _layout(rng, nx: int, ny: int, c: _Cells, corridor: bool) -> tuple[list, lis
     """Room rectangles (corridor first when there is one), door rectangles, rooms to furnish."""
     interior = (c.t, c.t, nx - c.t, ny - c.t)
     doors: list = []
-    band = _corridor_rows(rng, interior, c) if corridor else None
+    band = None
+    if corridor:
+        width = int(rng.integers(c.corridor[0], c.corridor[1] + 1))  # one draw per building
+        band = _corridor_rows(rng, interior, c, width)
     if band is None:
         rooms = _split(rng, interior, c, doors)
         return rooms, doors, rooms
@@ -127,21 +177,28 @@ def _layout(rng, nx: int, ny: int, c: _Cells, corridor: bool) -> tuple[list, lis
             leaves += _split(rng, side, c, doors)
     hall = (x0, r0, x1, r1)
     for room in leaves:
-        doors.append(_corridor_door(rng, room, hall, c))
+        # Only rooms on the corridor get a door to it; the rooms behind them are reached through
+        # the partition doors (a door from them would tunnel through the room in between and could
+        # merge with its door into one wide opening).
+        if room[3] == r0 - c.t or room[1] == r1 + c.t:
+            doors.append(_corridor_door(rng, room, hall, c))
     return [hall] + leaves, doors, leaves
 
 
-def _corridor_rows(rng, interior, c: _Cells):
-    """Rows [r0, r1) of a corridor along x leaving rooms on both sides (or one), None if no space."""
+def _corridor_rows(rng, interior, c: _Cells, width: int):
+    """Rows [r0, r1) of a corridor `width` cells wide along x leaving rooms on both sides (or one).
+
+    None if there is no space for it.
+    """
     _, y0, _, y1 = interior
-    lo, hi = y0 + c.room + c.t, y1 - c.room - c.t - c.corridor
+    lo, hi = y0 + c.room + c.t, y1 - c.room - c.t - width
     if lo <= hi:
         r0 = int(rng.integers(lo, hi + 1))
-    elif y1 - y0 >= c.corridor + c.t + c.room:
+    elif y1 - y0 >= width + c.t + c.room:
         r0 = y0  # against the outer wall, rooms on one side
     else:
         return None
-    return r0, r0 + c.corridor
+    return r0, r0 + width
 
 
 def _split(rng, rect, c: _Cells, doors: list) -> list:
@@ -180,8 +237,12 @@ def _cut_position(rng, rect, axis: int, c: _Cells, doors: list):
 
 
 def _door_in_wall(rng, wall, along: int, c: _Cells) -> tuple:
-    """A door rectangle through `wall` (a rectangle), placed along axis `along` away from corners."""
-    width = int(rng.integers(c.door[0], c.door[1] + 1))
+    """A door rectangle through `wall` (a rectangle), placed along axis `along` away from corners.
+
+    Its width is drawn from the office mixture: narrow with probability c.narrow_fraction.
+    """
+    lo, hi = c.narrow_door if rng.random() < c.narrow_fraction else c.door
+    width = int(rng.integers(lo, hi + 1))
     lo, hi = wall[along] + c.corner, wall[along + 2] - c.corner - width
     start = int(rng.integers(lo, max(lo, hi) + 1))
     door = list(wall)
