@@ -1,10 +1,14 @@
 """Reachability solver figures: TTR window throughput, TTC scaling with area, optional hj_reachability check.
 
 Run: .venv/bin/python bench/bench_reachability.py [--skip-hj] [--hj-large] [--hj-only]
+--hj-only runs only the door-room comparison with hj_reachability: the 41 x 41 x 7 x 16 grid, and the
+61 x 61 x 9 x 24 one too with --hj-large.
 """
 
 from __future__ import annotations
 
+import os
+import platform
 import resource
 import sys
 import time
@@ -68,7 +72,13 @@ def door_room_clearance(xs, ys):
 
 
 def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
-    """TTR by hj_reachability (WENO5, TVD-RK3): first entry time of the reach-avoid tube."""
+    """TTR by hj_reachability (WENO5, TVD-RK3): first entry time of the reach-avoid tube.
+
+    Run as its users run it: the dynamics, grid and solver settings are built once (the dynamics are a
+    static argument of `hj.step`'s jit, so a new object per step recompiles at every step), one warm-up
+    step compiles, then the whole horizon is solved from the initial values and timed.
+    Returns (ttr, solve seconds, first-call seconds, number of compilations of `hj.step` or None).
+    """
     import hj_reachability as hj
     import jax.numpy as jnp
     from flax import struct
@@ -124,16 +134,28 @@ def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
     settings = hj.SolverSettings.with_accuracy(
         "very_high", hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
         value_postprocessor=hj.solver.static_obstacle(jnp.asarray(avoid)))
-    values = jnp.maximum(jnp.asarray(target), jnp.asarray(avoid))
+    car = Car()  # once: a new Car per call is a new static argument, hence a new compilation
+    initial = jnp.maximum(jnp.asarray(target), jnp.asarray(avoid))
+    cache_size = getattr(hj.step, "_cache_size", None)
+    compiles_before = cache_size() if cache_size else None
+
+    start = time.perf_counter()  # warm-up: trace + XLA compile + one step, same argument types as below
+    hj.step(settings, car, grid, 0.0, initial, -dt, progress_bar=False).block_until_ready()
+    first_call = time.perf_counter() - start
+
+    start = time.perf_counter()
+    values = initial
     ttr = np.where(np.asarray(values) <= 0, 0.0, np.inf)
     prev, t = np.asarray(values), 0.0
     while t < horizon - 1e-9:
-        values = hj.step(settings, Car(), grid, -t, values, -(t + dt), progress_bar=False)
+        values = hj.step(settings, car, grid, -t, values, -(t + dt), progress_bar=False)
         now = np.asarray(values)
         cross = (prev > 0) & (now <= 0) & ~np.isfinite(ttr)
         ttr[cross] = t + dt * prev[cross] / (prev[cross] - now[cross])
         prev, t = now, t + dt
-    return ttr
+    solve = time.perf_counter() - start
+    compiles = cache_size() - compiles_before if cache_size else None
+    return ttr, solve, first_call, compiles
 
 
 def bench_hj_door_room(shape):
@@ -144,17 +166,24 @@ def bench_hj_door_room(shape):
     clearance = door_room_clearance(xs, ys)
     solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance, max_iterations=1)  # compile
     mine = solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance)
-    start = time.perf_counter()
-    ref = hj_door_ttr(shape, goal, radius)
-    hj_seconds = time.perf_counter() - start
+    horizon, dt = 25.0, 0.25
+    ref, hj_seconds, first_call, compiles = hj_door_ttr(shape, goal, radius, horizon, dt)
+    steps = int(round(horizon / dt))
+    compile_seconds = max(first_call - hj_seconds / steps, 0.0)  # the first call also ran one step
     free = (clearance > 0)[:, :, None, None]
     ours, theirs = free & (mine.values < mine.cap), free & np.isfinite(ref)
     both = ours & theirs & (ref > 1.0)
     rel = np.where(both, (mine.values - ref) / np.where(both, ref, 1.0), np.nan)
     by_speed = " ".join(f"{np.nanmean(rel[:, :, k]):+.3f}" for k in range(shape[2]))
     flat = rel[both]
-    print(f"door room {shape}: ours {mine.stats['seconds']:.2f} s ({mine.stats['iterations']} iterations), "
-          f"hj_reachability {hj_seconds:.1f} s, speed ratio {hj_seconds / mine.stats['seconds']:.0f}x\n"
+    ours_seconds = mine.stats["seconds"]
+    print(f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s "
+          f"({mine.stats['iterations']} iterations), hj_reachability solve {hj_seconds:.1f} s "
+          f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, {1e3 * hj_seconds / steps:.0f} ms a step), "
+          f"speed ratio {hj_seconds / ours_seconds:.0f}x\n"
+          f"  hj_reachability compile {compile_seconds:.1f} s apart from the solve (first call "
+          f"{first_call:.1f} s incl. one step; hj.step compiled "
+          f"{'?' if compiles is None else compiles} time(s) in all)\n"
           f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): mean {flat.mean():+.3f}, "
           f"mean abs {np.abs(flat).mean():.3f}, worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
           f"  mean by speed (v = 0 .. v_max): {by_speed}\n"
@@ -163,7 +192,21 @@ def bench_hj_door_room(shape):
           f"by hj_reachability only: {(theirs & ~ours).sum()}")
 
 
+def hardware():
+    """CPU model from /proc/cpuinfo and the core counts, for the top of the output."""
+    model = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {os.cpu_count()} cores ({usable} usable by this process), {platform.machine()}, " \
+           f"Python {platform.python_version()}"
+
+
 def main():
+    print(f"hardware: {hardware()}", flush=True)
     if "--hj-only" not in sys.argv:
         bench_ttr_window()
         bench_ttc_scaling()
