@@ -1,12 +1,13 @@
-# reachnav: `make demo` runs the whole pipeline on the demo config, `make test` runs the tests.
-# Both install what they need first (a .venv, the EGL libraries for headless rendering, CPU torch).
+# reachnav: `make demo` runs the whole pipeline on the demo config, `make test` runs the tests,
+# `make study` the paper's comparison at laptop scale.
+# All three install what they need first (a .venv, the EGL libraries for headless rendering, CPU torch).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: install test demo bench lint clean
+.PHONY: install test demo study bench lint clean
 
 install: $(STAMP)
 
@@ -26,6 +27,10 @@ test: install
 
 demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
+
+study: install
+	# the paper's comparison at laptop scale (configs/study.yaml): under an hour on 2 cores
+	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study run
 
 bench: install
 	# the bench extra brings hj_reachability (JAX on the CPU), the second method the solver is compared with

@@ -71,6 +71,7 @@ class TasksConfig:
     max_geodesic: float = _f(6.0, 0.5, 100.0)
     min_geodesic: float = _f(1.0, 0.0, 100.0)
     detour_max: float = _f(0.5, 0.0, 10.0)
+    starts_per_goal: int = _f(1, 1, 1000, "training starts per goal: one TTR map serves them all")
     file: str = _f("", doc="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead")
 
 
@@ -132,6 +133,7 @@ class EvaluateConfig:
     sweep_hz: list = _f([], doc="replan frequencies to sweep, e.g. [0.67, 1, 2, 4, 6.67]")
     episode_s: float = _f(80.0, 1.0, 1e4)
     plot_tasks: int = _f(4, 0, 100)
+    train_tasks: int = _f(0, 0, 100000, "also drive this many training tasks, reported apart")
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,9 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
-FORMAT_VERSION = 1
+from pipelines.zarr_meta import consolidate
+
+FORMAT_VERSION = 2  # 2: dimension_names, per-array attributes, consolidated metadata
 ROW_CHUNK = 1024  # samples per chunk of the non-image arrays
 IMAGE_BLOCK = 64  # images read at once when scanning a whole shard
 CACHE_BYTES = 64 * 2**20  # decoded row chunks kept per reader (random access revisits them)
@@ -22,22 +24,64 @@ class DatasetError(ValueError):
 
 @dataclass(frozen=True)
 class Feature:
-    """One per-sample array: dtype, per-sample shape (ints or symbols H, W, K) and units."""
+    """One per-sample array: dtype, per-sample shape (ints or symbols H, W, K) and units.
+
+    `units` describes the feature in words (the shard's `units` attribute maps names to it). The
+    array itself carries zarr v3 `dimension_names` ("sample" then `dims`) and CF-style attributes:
+    `long_name`, `units` (one UDUNITS string, where one unit fits the whole array), and, along the
+    last axis, `components` and their `component_units`.
+    """
 
     dtype: str
     shape: tuple
     units: str
+    dims: tuple = ()
+    long_name: str = ""
+    cf_units: str | None = None
+    components: tuple = ()
+    component_units: tuple = ()
+
+    @property
+    def dimension_names(self) -> list[str]:
+        """zarr v3 dimension names of the whole array (samples first)."""
+        return ["sample", *self.dims]
+
+    def array_attrs(self) -> dict:
+        """The attributes of the feature's array."""
+        attrs = {"long_name": self.long_name, "description": self.units}
+        if self.cf_units is not None:
+            attrs["units"] = self.cf_units
+        if self.components:
+            attrs["components"] = list(self.components)
+        if self.component_units:
+            attrs["component_units"] = list(self.component_units)
+        return attrs
 
 
+# Dimension names are per feature: xarray needs one size per name across a shard, and the
+# "step" feature owns that name.
 FEATURES: dict[str, Feature] = {
-    "image": Feature("uint8", ("H", "W", 3), "RGB pixel 0-255"),
-    "speed": Feature("float32", (2,), "(v m/s, w rad/s)"),
-    "goal": Feature("float32", (2,), "(x m, y m) robot frame"),
-    "waypoint": Feature("float32", (3,), "(x m, y m, theta rad) robot frame"),
-    "controls": Feature("float32", ("K", 2), "applied (v m/s, w rad/s) per step of DT"),
-    "state": Feature("float32", (4,), "(x m, y m, v m/s, phi rad) world frame"),
-    "episode": Feature("int64", (), "episode id"),
-    "step": Feature("int32", (), "simulation step index in the episode"),
+    "image": Feature("uint8", ("H", "W", 3), "RGB pixel 0-255", ("height", "width", "channel"),
+                     "camera image (RGB, 0-255)", components=("red", "green", "blue")),
+    "speed": Feature("float32", (2,), "(v m/s, w rad/s)", ("speed_component",),
+                     "robot speed (forward, angular)", components=("v", "w"),
+                     component_units=("m/s", "rad/s")),
+    "goal": Feature("float32", (2,), "(x m, y m) robot frame", ("goal_component",),
+                    "goal position in the robot frame", "m", ("x", "y")),
+    "waypoint": Feature("float32", (3,), "(x m, y m, theta rad) robot frame",
+                        ("waypoint_component",), "expert waypoint in the robot frame",
+                        components=("x", "y", "theta"), component_units=("m", "m", "rad")),
+    "controls": Feature("float32", ("K", 2), "applied (v m/s, w rad/s) per step of DT",
+                        ("control_step", "control_component"),
+                        "expert controls applied per step of DT", components=("v", "w"),
+                        component_units=("m/s", "rad/s")),
+    "state": Feature("float32", (4,), "(x m, y m, v m/s, phi rad) world frame",
+                     ("state_component",), "robot state in the world frame",
+                     components=("x", "y", "v", "phi"),
+                     component_units=("m", "m", "m/s", "rad")),
+    "episode": Feature("int64", (), "episode id", (), "episode id"),
+    "step": Feature("int32", (), "simulation step index in the episode", (),
+                    "simulation step index in the episode"),
 }
 LABELS = ("waypoint", "controls")  # optional: a shard needs at least one
 REQUIRED = tuple(n for n in FEATURES if n not in LABELS)
@@ -102,7 +146,9 @@ def write_shard(path, columns: dict[str, np.ndarray], attrs: dict | None = None)
     for name, arr in columns.items():
         arr = np.ascontiguousarray(arr)
         rows = 1 if name == "image" else min(ROW_CHUNK, n)
-        group.create_array(name, data=arr, chunks=(rows,) + arr.shape[1:], compressors=compressor)
+        feat = FEATURES[name]
+        group.create_array(name, data=arr, chunks=(rows,) + arr.shape[1:], compressors=compressor,
+                           dimension_names=feat.dimension_names, attributes=feat.array_attrs())
     episodes = np.asarray(columns["episode"])
     summary = {
         "path": str(path),
@@ -121,6 +167,7 @@ def write_shard(path, columns: dict[str, np.ndarray], attrs: dict | None = None)
         digest=summary["digest"],
     )
     group.attrs.update(meta)
+    consolidate(path)
     return summary
 
 

@@ -26,6 +26,16 @@ PICTURES = "pictures"
 STAGES = ("compute-values", "generate", "train", "evaluate")
 
 
+def ttc_unit(building: str) -> str:
+    """The compute-values unit of a building's TTC map."""
+    return f"ttc-{building}"
+
+
+def ttr_unit(task: dict) -> str:
+    """The compute-values unit of a task's TTR map: one per goal, shared by tasks of one goal_id."""
+    return f"ttr-{task.get('goal_id') or task['task_id']}"
+
+
 class StoreError(RuntimeError):
     """An artifact that cannot be read or written as asked."""
 

@@ -139,10 +139,17 @@ def evaluate(session, force, scheduler, replot):
 @SCHEDULER
 @click.pass_context
 def run(ctx, force, scheduler):
-    """All four stages in order; finished ones are skipped in seconds."""
+    """All four stages in order; finished ones are skipped in seconds. Ends with each stage's time."""
+    import time
+
+    times = {}
     for name in ("compute-values", "generate", "train", "evaluate"):
         opts = {"scheduler": scheduler} if name != "train" else {}
+        start = time.perf_counter()
         _stage(name, ctx.obj, force, **opts)
+        times[name] = time.perf_counter() - start
+    click.echo("wall time: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())
+               + f"; total {sum(times.values()) / 60:.1f} min")
 
 
 @cli.command()

@@ -38,6 +38,25 @@ def test_features_match_the_layout():
     assert FEATURES["image"].dtype == "uint8" and FEATURES["image"].shape == ("H", "W", 3)
     assert FEATURES["controls"].shape == ("K", 2) and FEATURES["episode"].dtype == "int64"
     assert FEATURES["step"].dtype == "int32" and FEATURES["state"].shape == (4,)
+    for feat in FEATURES.values():  # one dimension name per axis, "sample" first
+        assert len(feat.dimension_names) == 1 + len(feat.shape) and feat.dimension_names[0] == "sample"
+        if feat.component_units:
+            assert len(feat.component_units) == len(feat.components) == feat.shape[-1]
+    dims = [d for f in FEATURES.values() for d in f.dims]
+    assert len(dims) == len(set(dims)) and not set(dims) & set(FEATURES)  # xarray needs this
+
+
+def test_arrays_carry_dimension_names_units_and_consolidated_metadata(tmp_path):
+    write_shard(tmp_path / "s.zarr", columns(), {})
+    g = zarr.open_group(str(tmp_path / "s.zarr"), mode="r", use_consolidated=True)
+    assert sorted(g.array_keys()) == sorted(FEATURES)
+    for name, arr in g.arrays():
+        assert arr.metadata.dimension_names == tuple(FEATURES[name].dimension_names)
+        assert dict(arr.attrs) == FEATURES[name].array_attrs()
+    assert g["image"].metadata.dimension_names == ("sample", "height", "width", "channel")
+    assert g["goal"].attrs["units"] == "m" and "units" not in g["episode"].attrs
+    assert g["controls"].attrs["component_units"] == ["m/s", "rad/s"]
+    assert g.attrs["format_version"] == 2
 
 
 def test_roundtrip_random_access_and_chunks(tmp_path):

@@ -201,3 +201,30 @@ def test_a_bad_task_file_names_the_task(tmp_path, tasks, needle):
     proc = reachnav(tmp_path / "ws", "--tasks", str(path), "compute-values", check=False)
     assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
     assert not list((tmp_path / "ws").glob("compute-values/*/manifest.json"))
+
+
+def test_split_by_building_and_training_tasks(tmp_path):
+    room = "width_m: 6, height_m: 5, corridor: false, min_room_m: 2.5"
+    sets = {"buildings.train": f"[{{procedural: {{seed: 1, {room}}}}}, "
+                               f"{{procedural: {{seed: 3, {room}}}}}]",
+            "train.split_by": "building", "train.heads": "[wayptnav]",
+            "generate.experts": "[reachability]", "evaluate.sweep_hz": "[]",
+            "evaluate.agents": "[wayptnav-reachability, expert-reachability]",
+            "evaluate.train_tasks": "3"}
+    args = [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
+    reachnav(tmp_path, *args, "--workers", "2", "run")
+    model = json.loads(next((tmp_path / "train").glob("*/manifest.json")).read_text())
+    split, summary = model["split"], model["summary"]
+    assert split["by"] == "building" and split["val_buildings"] == ["procedural-3"]
+    data_manifest = next((tmp_path / "generate").glob("*/manifest.json"))
+    data = json.loads(data_manifest.read_text())
+    val = {s["path"] for s in data["shards"] if s["buildings"] == ["procedural-3"] and s["samples"]}
+    assert {Path(p).relative_to(data_manifest.parent).as_posix() for p in split["val_shards"]} == val
+    assert summary["val_samples"] == sum(s["samples"] for s in data["shards"] if s["path"] in val)
+    assert summary["train_samples"] + summary["val_samples"] == data["samples"]
+    metrics = json.loads(next((tmp_path / "evaluate").glob("*/metrics.json")).read_text())
+    on_train = metrics["training_tasks"]
+    assert on_train["meta"]["tasks"] == 3 and on_train["meta"]["split"] == "train"
+    ids = {e["task_id"] for e in on_train["episodes"]["WayPtNav-ReachabilityCost"]}
+    assert {i.rsplit("-", 1)[0] for i in ids} == {"procedural-1", "procedural-3"}
+    assert "Closed loop on training tasks" in next((tmp_path / "evaluate").glob("*/report.md")).read_text()

@@ -62,7 +62,8 @@ class ShardDataset(Dataset):
     """Samples of some shards (optionally only some episodes) as dicts: image, goal, speed, target.
 
     Zarr handles are opened lazily per process, so the dataset works after a DataLoader fork.
-    `__getitems__` reads a whole batch per shard at once (zarr fetches the chunks together).
+    `__getitems__` reads a whole batch per shard at once (zarr fetches the chunks together);
+    `load()` reads every sample into memory once, when the dataset fits.
     """
 
     def __init__(self, paths, head: str, episodes=None):
@@ -94,6 +95,26 @@ class ShardDataset(Dataset):
         self.index = np.concatenate(index).astype(np.int64)
         self._readers: dict = {}
         self._pid = None
+        self._memory: dict | None = None
+
+    @property
+    def in_memory(self) -> bool:
+        """Whether `load` has read every sample into memory."""
+        return self._memory is not None
+
+    def nbytes(self) -> int:
+        """Bytes of the images this dataset holds (what `load` would keep in memory)."""
+        return len(self) * int(np.prod(self.image_shape))
+
+    def load(self) -> ShardDataset:
+        """Read every sample into memory (rows in dataset order); returns self."""
+        parts = []
+        for s in range(len(self.paths)):
+            local = self.index[self.index[:, 0] == s, 1]
+            if local.size:
+                parts.append(self._reader(s).batch(local, INPUTS + (self.target,)))
+        self._memory = {k: np.concatenate([p[k] for p in parts]) for k in INPUTS + (self.target,)}
+        return self
 
     def __len__(self) -> int:
         return len(self.index)
@@ -115,6 +136,10 @@ class ShardDataset(Dataset):
         return self.__getitems__([i])[0]
 
     def __getitems__(self, indices) -> list[dict]:
+        if self._memory is not None:
+            mem, idx = self._memory, np.asarray(indices, np.int64)
+            return [{**{k: torch.from_numpy(mem[k][i]) for k in INPUTS},
+                     "target": torch.from_numpy(mem[self.target][i])} for i in idx]
         rows = self.index[np.asarray(indices, np.int64)]
         out: list = [None] * len(rows)
         for s in np.unique(rows[:, 0]):

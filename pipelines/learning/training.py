@@ -21,6 +21,7 @@ from pipelines.learning.checkpoints import last_checkpoint, load_checkpoint, sav
 from pipelines.learning.data import TARGET, ShardDataset
 from pipelines.learning.models import ModelConfig, NavNet
 
+IN_MEMORY_BYTES = 2 << 30  # datasets up to this size are read into memory once
 EXPORT_FORMAT = "reachnav.navnet"
 EXPORT_VERSION = 1
 
@@ -114,6 +115,8 @@ def _datasets(spec: TrainSpec, train_shards, val_shards, split: dict | None):
             )
     if train_ds.image_shape != val_ds.image_shape or train_ds.target_shape != val_ds.target_shape:
         raise DatasetError("training and validation shards have different image or target shapes")
+    if train_ds.nbytes() + val_ds.nbytes() <= IN_MEMORY_BYTES:  # no chunk reads per batch
+        train_ds.load(), val_ds.load()
     return train_ds, val_ds
 
 
@@ -162,7 +165,8 @@ def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
     model.eval()
     subset = Subset(val_ds, list(range(d.rank, len(val_ds), d.world)))
     loader = _loader(
-        subset, spec.batch_size, None, spec.num_workers, spec.seed, device != "cpu", False
+        subset, spec.batch_size, None, 0 if val_ds.in_memory else spec.num_workers, spec.seed,
+        device != "cpu", False,
     )
     sums = torch.zeros(2, dtype=torch.float64, device=device)
     with torch.no_grad():
@@ -398,7 +402,7 @@ def _train(
             train_ds,
             spec.batch_size,
             _Skip(sampler, skip),
-            spec.num_workers,
+            0 if train_ds.in_memory else spec.num_workers,
             spec.seed + epoch,
             device != "cpu",
             True,

@@ -15,12 +15,16 @@ class TaskError(ValueError):
 
 @dataclass(frozen=True)
 class Task:
-    """Start pose (x, y, phi) and goal (x, y) in a building's world frame; starts at rest."""
+    """Start pose (x, y, phi) and goal (x, y) in a building's world frame; starts at rest.
+
+    Tasks with the same `goal_id` share one goal, and so one TTR map; empty means its own.
+    """
 
     task_id: str
     building: str
     start: tuple[float, float, float]
     goal: tuple[float, float]
+    goal_id: str = ""
 
     def start_state(self) -> np.ndarray:
         """The initial car state (x, y, v = 0, phi)."""
@@ -28,13 +32,14 @@ class Task:
         return np.array([x, y, 0.0, phi])
 
     def to_dict(self) -> dict:
-        """JSON form: {task_id, building, start: [x, y, phi], goal: [x, y]}."""
-        return {
+        """JSON form: {task_id, building, start: [x, y, phi], goal: [x, y]} (+ goal_id if shared)."""
+        out = {
             "task_id": self.task_id,
             "building": self.building,
             "start": [float(v) for v in self.start],
             "goal": [float(v) for v in self.goal],
         }
+        return {**out, "goal_id": self.goal_id} if self.goal_id else out
 
     @classmethod
     def from_dict(cls, d: dict) -> Task:
@@ -53,6 +58,7 @@ class Task:
             str(d["building"]),
             tuple(float(v) for v in start),
             tuple(float(v) for v in goal),
+            str(d.get("goal_id") or ""),
         )
 
 
@@ -97,14 +103,19 @@ def sample_tasks(
     seed: int,
     rules: TaskRules = TaskRules(),
     building_name: str | None = None,
+    starts_per_goal: int = 1,
 ) -> list[Task]:
     """n tasks on the map, deterministic for the seed; starts and goals are cell centres.
 
     Each attempt draws a start cell with clearance and a uniform heading in [-pi, pi) (as the
     paper), fast-marches once from the start (over the window that max_geodesic can reach) and
     draws the goal uniformly among the cells that satisfy the rules; a start with none is dropped.
+    With starts_per_goal > 1, each goal gets up to that many starts drawn by the same rules
+    (sharing a goal_id, so one TTR map serves them all).
     Raises TaskError after n * rules.attempts_per_task attempts.
     """
+    if starts_per_goal < 1:
+        raise TaskError(f"starts_per_goal must be >= 1, got {starts_per_goal}")
     name = building_name or map.name
     rng = np.random.default_rng(seed)
     starts = np.flatnonzero(map.signed_distance.ravel() > rules.start_clearance)
@@ -125,8 +136,13 @@ def sample_tasks(
         iy, ix = np.unravel_index(cell, map.shape)
         start = (float(xs[ix]), float(ys[iy]))
         goal = _draw_goal(map, start, u, rules, rng)
-        if goal is not None:
-            tasks.append(Task(f"{name}-{len(tasks):04d}", name, (*start, float(phi)), goal))
+        if goal is None:
+            continue
+        group = f"{name}-g{len(tasks):04d}" if starts_per_goal > 1 else ""
+        starts = [(*start, float(phi))]
+        starts += _more_starts(map, goal, min(starts_per_goal, n - len(tasks)) - 1, rules, rng)
+        for s in starts:
+            tasks.append(Task(f"{name}-{len(tasks):04d}", name, s, goal, group))
     if len(tasks) < n:
         raise TaskError(
             f"{name}: found only {len(tasks)} of {n} tasks after {attempts} start "
@@ -155,6 +171,41 @@ def _draw_goal(
         return None
     pick = candidates[rng.integers(candidates.size)]
     return float(gx.flat[pick]), float(gy.flat[pick])
+
+
+def _more_starts(map: OccupancyMap, goal, k: int, rules: TaskRules, rng) -> list[tuple]:
+    """Up to k more start poses for a goal, drawn by the rules that drew the first one."""
+    if k <= 0:
+        return []
+    geo = map.geodesic_distance(goal)
+    xs, ys = map.cell_centers()
+    straight = np.hypot(xs[None, :] - goal[0], ys[:, None] - goal[1])
+    ok = (
+        (map.signed_distance > rules.start_clearance)
+        & (geo >= rules.min_geodesic)
+        & (geo <= rules.max_geodesic)
+    )
+    out = []
+    for u in rng.uniform(0.0, rules.detour_max, size=k):
+        cells = np.flatnonzero(ok & (geo - straight > u))
+        if cells.size == 0:
+            continue
+        iy, ix = np.unravel_index(cells[rng.integers(cells.size)], map.shape)
+        out.append((float(xs[ix]), float(ys[iy]), float(rng.uniform(-np.pi, np.pi))))
+    return out
+
+
+def path_box(map: OccupancyMap, start, goal, slack_m: float = 0.2) -> tuple[float, ...]:
+    """(x0, x1, y0, y1) around every cell on a path from start to goal at most slack_m longer
+    than the shortest one; the cells of both ends when the goal cannot be reached."""
+    pts = np.array([start[:2], goal[:2]], float)
+    best = map.geodesic_at(np.asarray(goal, float), pts[0])
+    if np.isfinite(best):
+        total = map.geodesic_distance(goal) + map.geodesic_distance(pts[0])
+        iy, ix = np.nonzero(total <= best + slack_m)
+        xs, ys = map.cell_centers()
+        pts = np.vstack([pts, np.column_stack([xs[ix], ys[iy]])])
+    return pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max()
 
 
 def _local_geodesic(map: OccupancyMap, start, rows: slice, cols: slice) -> np.ndarray:

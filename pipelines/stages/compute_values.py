@@ -8,12 +8,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import zarr
 
 from pipelines.config import Config, ConfigError
+from pipelines.reachability.maps import plain_stats
 from pipelines.stages import common
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import TASKS, Artifact, write_json_atomic
+from pipelines.store import TASKS, Artifact, ttc_unit, ttr_unit, write_json_atomic
 
 VALUES = "values.zarr"
 
@@ -34,26 +34,27 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
     start = time.perf_counter()
     with art.lock():
         buildings = common.buildings_of(cfg)
-        tasks = _tasks(cfg, art, buildings)
+        tasks = solved_tasks(cfg, variant, _tasks(cfg, art, buildings))
         entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
-        units = [Unit(f"ttc-{b.name}", _unit_args(cfg, variant, entries[b.name], None))
+        units = [Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
                  for _, b in buildings]
-        units += [Unit(f"ttr-{t['task_id']}", _unit_args(cfg, variant, entries[t["building"]], t))
-                  for t in tasks]
+        units += [Unit(name, _unit_args(cfg, variant, entries[group["building"]], group))
+                  for name, group in goal_groups(tasks).items()]
         report = run_units(solve_unit, art, units, workers=session.workers,
                            scheduler=session.scheduler, progress=session.progress,
                            desc=f"compute-values [{variant}]")
-        kept, dropped = _reachable(tasks, report.results)
-        pictures = _pictures(art, kept[:3], buildings, cfg)
+        tasks, unreachable = _reachable(tasks, report.results)
+        pictures = _pictures(art, [t for t in tasks if t["reachable"]][:3], buildings, cfg)
         art.write_manifest({
-            "variant": variant, "tasks": kept, "dropped_tasks": dropped,
+            "variant": variant, "tasks": tasks, "unreachable_tasks": unreachable,
             "units": {u.name: report.results[u.name] for u in units},
             "buildings": {b.name: split for split, b in buildings}, "pictures": pictures,
         }, cfg.to_dict(), {})
     wall = time.perf_counter() - start
     capped = [n for n, r in report.results.items() if not r["stats"]["converged"]]
     line = (report.line(f"compute-values [{variant}]", art.key)
-            + f", {len(kept)} tasks kept, {len(dropped)} unreachable, {wall:.1f} s: {art.path}")
+            + f", {len(tasks)} tasks, {len(unreachable)} of them unreachable by the value maps"
+            f" (kept in evaluation, left out of training), {wall:.1f} s: {art.path}")
     if capped:  # the solver stopped at its iteration limit: say so rather than hide it
         line += (f"\n  {len(capped)} value maps stopped at the iteration limit before converging "
                  f"(e.g. {capped[0]}); see their solver statistics in the manifest")
@@ -78,12 +79,21 @@ def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
         tasks = []
         for i, (split, b) in enumerate(buildings):
             n = t.train_per_building if split == "train" else t.test_per_building
-            tasks += sample_tasks(b.map, n, seed=t.seed * 1000 + i, rules=rules, building_name=b.name)
+            starts = t.starts_per_goal if split == "train" else 1
+            tasks += sample_tasks(b.map, n, seed=t.seed * 1000 + i, rules=rules,
+                                  building_name=b.name, starts_per_goal=starts)
     for task in tasks:
         validate_task(by_name[task.building][1].map, task)
     data = [{**Task.to_dict(task), "split": by_name[task.building][0]} for task in tasks]
     write_json_atomic(path, data)
     return data
+
+
+def solved_tasks(cfg: Config, variant: str, tasks: list[dict]) -> list[dict]:
+    """The tasks whose TTR a variant solves: the training ones, and the test ones when needed."""
+    from pipelines.stages.plan import solves_test_tasks
+
+    return [t for t in tasks if t["split"] == "train" or solves_test_tasks(cfg, variant)]
 
 
 def read_task_file(path: Path, by_name: dict) -> list:
@@ -111,6 +121,20 @@ def read_task_file(path: Path, by_name: dict) -> list:
         tasks.append(Task.from_dict({"task_id": item.get("task_id", f"{item['building']}-{i:04d}"),
                                      **item}))
     return tasks
+
+
+def goal_groups(tasks: list[dict]) -> dict[str, dict]:
+    """TTR unit name -> {building, goal, starts, task_ids}: the tasks that share each goal."""
+    groups: dict[str, dict] = {}
+    for t in tasks:
+        g = groups.setdefault(ttr_unit(t), {"building": t["building"], "goal": t["goal"],
+                                            "starts": [], "task_ids": []})
+        if (g["building"], list(g["goal"])) != (t["building"], list(t["goal"])):
+            raise ConfigError(f"task {t['task_id']}: goal_id {t.get('goal_id')!r} is shared by "
+                              "tasks with different goals or buildings")
+        g["starts"].append(list(t["start"]))
+        g["task_ids"].append(t["task_id"])
+    return groups
 
 
 def _unit_args(cfg: Config, variant: str, entry: dict, task: dict | None) -> dict:
@@ -143,11 +167,12 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
                        clearance=clearance)
     kind = "ttc" if task is None else "ttr"
     write_value_map(out / VALUES, vf, kind, building.name, variant)
-    result = {"kind": kind, "building": building.name, "stats": _plain(vf.stats),
-              "shape": list(grid.shape)}
+    result = {"kind": kind, "building": building.name, "stats": plain_stats(vf.stats),
+              "shape": list(grid.shape), "cap": float(vf.cap)}
     if task is not None:
-        s = task["start"]
-        result["start_ttr"] = float(vf.interpolate(np.array([[s[0], s[1], 0.0, s[2]]]))[0])
+        s = np.asarray(task["starts"], float)
+        at_rest = np.column_stack([s[:, 0], s[:, 1], np.zeros(len(s)), s[:, 2]])
+        result["start_ttr"] = dict(zip(task["task_ids"], map(float, vf.interpolate(at_rest))))
     return result
 
 
@@ -176,13 +201,17 @@ def subsample(vf, factor: int, grid):
 
 
 def value_grid(occ, vcfg, task: dict | None):
-    """The state grid: the whole building for TTC, the start/goal box plus a margin for TTR."""
+    """The state grid: the whole building for TTC; for TTR, the box around the shortest paths
+    from every start of the goal to it, plus a margin (a reachable goal is never cut off)."""
     from pipelines.reachability import StateGrid
+    from pipelines.simulation.tasks import path_box
 
     x0, x1, y0, y1 = occ.extent
     h = vcfg.xy_spacing
     if task is not None:  # the window's nodes lie on the building's TTC lattice
-        pts = np.array([task["start"][:2], task["goal"]])
+        boxes = np.array([path_box(occ, s, task["goal"]) for s in task["starts"]])
+        pts = np.array([[boxes[:, 0].min(), boxes[:, 2].min()],
+                        [boxes[:, 1].max(), boxes[:, 3].max()]])
         m = vcfg.window_margin
         wx0 = x0 + np.floor(max(0.0, pts[:, 0].min() - m - x0) / h) * h
         wy0 = y0 + np.floor(max(0.0, pts[:, 1].min() - m - y0) / h) * h
@@ -198,30 +227,17 @@ def value_grid(occ, vcfg, task: dict | None):
 
 
 def write_value_map(path: Path, vf, kind: str, building: str, variant: str) -> None:
-    """A self-describing zarr array: axis names, units, origin, spacing, cap and solver statistics."""
-    arr = zarr.create_array(str(path), shape=vf.values.shape, dtype="float32",
-                            chunks=vf.values.shape[:2] + (1, vf.values.shape[3]), overwrite=True)
-    arr[...] = vf.values
-    arr.attrs.update({
-        "kind": kind, "building": building, "variant": variant, "units": "s",
-        "axes": ["x", "y", "v", "phi"], "axis_units": ["m", "m", "m/s", "rad"],
-        "origin": [float(v) for v in vf.grid.lo], "spacing": [float(v) for v in vf.grid.spacing],
-        "shape": list(vf.values.shape), "phi_periodic": True, "cap": float(vf.cap),
-        "solver": _plain(vf.stats),
-    })
+    """A self-describing zarr group (see pipelines.reachability.maps): value array, coordinates."""
+    from pipelines.reachability.maps import write_value_map
+
+    write_value_map(path, vf, kind, building, variant)
 
 
 def read_value_map(path: Path):
-    """A ValueFunction back from its zarr array."""
-    from pipelines.reachability import StateGrid, ValueFunction
+    """A ValueFunction back from its zarr group (see pipelines.reachability.maps)."""
+    from pipelines.reachability.maps import read_value_map
 
-    arr = zarr.open_array(str(path), mode="r")
-    a = arr.attrs
-    lo = np.array(a["origin"])
-    shape = tuple(a["shape"])
-    hi = lo + np.array(a["spacing"]) * (np.array(shape) - 1)
-    hi[3] = np.pi
-    return ValueFunction(StateGrid(lo, hi, shape), np.asarray(arr[...]), float(a["cap"]))
+    return read_value_map(path)
 
 
 def value_map_path(art: Artifact, unit: str) -> Path:
@@ -230,22 +246,18 @@ def value_map_path(art: Artifact, unit: str) -> Path:
 
 
 def _reachable(tasks: list[dict], results: dict) -> tuple[list[dict], list[dict]]:
-    """Split tasks into those whose start can reach the goal and those left out, with a reason."""
-    kept, dropped = [], []
+    """Every task with its TTR at the start and whether the value maps say it is reachable,
+    and the unreachable ones with a reason (training leaves them out; evaluation keeps them)."""
+    flagged, unreachable = [], []
     for task in tasks:
-        res = results[f"ttr-{task['task_id']}"]
-        cap = res["stats"].get("cap", 100.0)
-        if res["start_ttr"] >= 0.999 * cap:
-            dropped.append({**task, "reason": "the goal is unreachable from the start (TTR at cap)"})
-        else:
-            kept.append({**task, "start_ttr": res["start_ttr"]})
-    return kept, dropped
-
-
-def _plain(stats: dict) -> dict:
-    """Solver statistics as JSON-safe numbers."""
-    return {k: (v if isinstance(v, bool) else float(v) if isinstance(v, (np.floating, float)) else
-                int(v) if isinstance(v, (np.integer, int)) else v) for k, v in stats.items()}
+        res = results[ttr_unit(task)]
+        ttr = res["start_ttr"][task["task_id"]]
+        reachable = ttr < 0.999 * res["cap"]
+        flagged.append({**task, "start_ttr": ttr, "reachable": reachable})
+        if not reachable:
+            unreachable.append({**task, "reason": "the goal is unreachable from the start "
+                                "(TTR at cap)"})
+    return flagged, unreachable
 
 
 def _pictures(art: Artifact, tasks, buildings, cfg) -> list[str]:
@@ -258,8 +270,8 @@ def _pictures(art: Artifact, tasks, buildings, cfg) -> list[str]:
     names = []
     for task in tasks:
         b = by_name[task["building"]]
-        ttr = read_value_map(value_map_path(art, f"ttr-{task['task_id']}"))
-        ttc = read_value_map(value_map_path(art, f"ttc-{b.name}"))
+        ttr = read_value_map(value_map_path(art, ttr_unit(task)))
+        ttc = read_value_map(value_map_path(art, ttc_unit(b.name)))
         png = out / f"values-{task['task_id']}.png"
         value_slices(b.map, ttr, ttc, task, png)
         names.append(str(png.relative_to(art.path)))

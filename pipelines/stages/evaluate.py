@@ -16,6 +16,7 @@ from pipelines.store import METRICS, Artifact, StoreError, write_json_atomic
 
 EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
+TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
 
 PAPER_NAMES = {
     "wayptnav-reachability": "WayPtNav-ReachabilityCost",
@@ -53,12 +54,17 @@ def frequencies(cfg: Config) -> list[float]:
 def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     """Run the units (agent x frequency), then metrics, pictures and the report."""
     cfg: Config = session.config
-    tasks = [t for t in common.require(plan.values["dstb"], "the test tasks",
-                                       "reachnav compute-values")["tasks"] if t["split"] == "test"]
+    all_tasks = common.require(plan.values["dstb"], "the test tasks",
+                               "reachnav compute-values")["tasks"]
+    tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
     units = [Unit(f"{agent}@{hz:g}Hz", _unit_args(cfg, plan, agent, hz, tasks))
              for hz in frequencies(cfg) for agent in cfg.evaluate.agents]
+    train = training_sample(all_tasks, cfg.evaluate.train_tasks)
+    units += [Unit(f"{agent}@{cfg.evaluate.replan_hz:g}Hz{TRAIN_SUFFIX}",
+                   _unit_args(cfg, plan, agent, cfg.evaluate.replan_hz, train))
+              for agent in cfg.evaluate.agents if train]
     start = time.perf_counter()
     with art.lock():
         report = run_units(evaluate_unit, art, units, workers=session.workers,
@@ -72,11 +78,28 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
                            cfg.to_dict(), {k: a.key for k, a in _upstream(plan).items()})
     wall = time.perf_counter() - start
     lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]
-    for agent, agg in doc["aggregate"]["agents"].items():
-        lines.append(f"  {agent:34s} success {agg['success_pct']:5.1f} %  "
-                     f"collision {agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %")
+    for split, d in (("held-out", doc), ("training tasks", doc.get("training_tasks"))):
+        if d is None:
+            continue
+        lines.append(f"  on {d['meta']['tasks']} {split} tasks:")
+        for agent, agg in d["aggregate"]["agents"].items():
+            lo, hi = agg["success_ci95_pct"]
+            lines.append(f"  {agent:34s} success {agg['success_pct']:5.1f} % [{lo:4.1f}, {hi:5.1f}]"
+                         f" ({agg['n_success']}/{agg['n_episodes']})  collision "
+                         f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %")
     lines.append(f"report: {art.path / REPORT}")
     return "\n".join(lines)
+
+
+def training_sample(tasks: list[dict], n: int) -> list[dict]:
+    """n training tasks the value maps call reachable, taken in turn from each training building."""
+    by_building: dict[str, list[dict]] = {}
+    for t in tasks:
+        if t["split"] == "train" and t["reachable"]:
+            by_building.setdefault(t["building"], []).append(t)
+    queues = list(by_building.values())
+    rounds = max((len(q) for q in queues), default=0)
+    return [q[i] for i in range(rounds) for q in queues if i < len(q)][:n]
 
 
 def _upstream(plan: Plan) -> dict:
@@ -169,19 +192,39 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit]) -> dict:
     from pipelines.evaluation.metrics import metrics_document
 
     by_hz: dict = {}
+    on_train: dict = {}
     for u in units:
         eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
-        by_hz.setdefault(u.kwargs["hz"], {})[agent_label(u.kwargs["agent"])] = eps
+        where = on_train if u.name.endswith(TRAIN_SUFFIX) else by_hz.setdefault(u.kwargs["hz"], {})
+        where[agent_label(u.kwargs["agent"])] = eps
     table = by_hz[cfg.evaluate.replan_hz]
-    experts = [a for a in table if a.startswith("expert-")]
-    difficulty = None
-    if experts:
-        ref = "expert-reachability" if "expert-reachability" in table else experts[0]
-        difficulty = {e["task"]["task_id"]: e["min_obstacle_distance_m"] for e in table[ref]}
     sweep = by_hz if len(by_hz) > 1 else None
-    meta = {"replan_hz": cfg.evaluate.replan_hz, "tasks": len(next(iter(table.values()))),
-            "difficulty_from": ref if experts else None}
-    return metrics_document(table, difficulty, sweep, meta=meta)
+    tasks = next(u.kwargs["tasks"] for u in units if not u.name.endswith(TRAIN_SUFFIX))
+    meta = {"replan_hz": cfg.evaluate.replan_hz, "tasks": len(tasks),
+            "difficulty_from": _difficulty_reference(table),
+            "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)]}
+    doc = metrics_document(table, _difficulty(table), sweep, meta=meta)
+    if on_train:
+        doc["training_tasks"] = metrics_document(
+            on_train, _difficulty(on_train),
+            meta={"replan_hz": cfg.evaluate.replan_hz,
+                  "tasks": len(next(iter(on_train.values()))), "split": "train",
+                  "difficulty_from": _difficulty_reference(on_train)})
+    return doc
+
+
+def _difficulty_reference(table: dict) -> str | None:
+    """The expert whose trajectories bin the tasks by difficulty: the reachability one if run."""
+    experts = [a for a in table if a.startswith("expert-")]
+    return "expert-reachability" if "expert-reachability" in experts else (experts or [None])[0]
+
+
+def _difficulty(table: dict) -> dict | None:
+    """task_id -> the reference expert's minimum distance to obstacles (None without experts)."""
+    ref = _difficulty_reference(table)
+    if ref is None:
+        return None
+    return {e["task"]["task_id"]: e["min_obstacle_distance_m"] for e in table[ref]}
 
 
 def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:

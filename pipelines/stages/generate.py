@@ -16,7 +16,7 @@ from pipelines.planning.expert import Expert
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import EPISODES, Artifact
+from pipelines.store import EPISODES, UNITS, Artifact, ttc_unit, ttr_unit
 
 SHARD = "shard.zarr"
 TRAJECTORIES = "trajectories.npz"
@@ -75,7 +75,8 @@ def generate_dataset(session, expert: str, art: Artifact, values: Artifact, task
     cfg: Config = session.config
     how = "reachnav compute-values"
     common.require(values, f"the value maps for the {expert} expert", how)
-    tasks = [t for t in common.require(tasks_art, "the tasks", how)["tasks"] if t["split"] == "train"]
+    tasks = [t for t in common.require(values, "the tasks", how)["tasks"]
+             if t["split"] == "train" and t["reachable"]]
     skip = common.finished(f"generate [{expert}]", art, force)
     if skip:
         return skip
@@ -157,14 +158,15 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
 def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
     """The MPC expert of the given kind for one task."""
     from pipelines.planning.costs import HeuristicCost, ReachabilityCost
-    from pipelines.stages.compute_values import read_value_map
+    from pipelines.stages.compute_values import VALUES, read_value_map
 
     if expert == "heuristic":
         cost = HeuristicCost(building.map, task["goal"])
     else:
-        ttr = read_value_map(values_dir / "units" / f"ttr-{task['task_id']}" / "values.zarr")
-        ttc = read_value_map(values_dir / "units" / f"ttc-{building.name}" / "values.zarr")
-        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=cfg.values.cap)
+        ttr = read_value_map(values_dir / UNITS / ttr_unit(task) / VALUES)
+        ttc = read_value_map(values_dir / UNITS / ttc_unit(building.name) / VALUES)
+        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=ttc.cap,
+                                ttr_cap=ttr.cap, ttc_cap=ttc.cap)
     return waypoint_tracker(cfg, cost)
 
 

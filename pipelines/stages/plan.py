@@ -8,8 +8,9 @@ from pipelines.config import Config
 from pipelines.store import Artifact, Store
 
 # Format versions, part of every key: bump a stage's when its output changes for the same config
-# (compute-values 3: the TTR solver's lattice steps), so old artifacts are not reused.
-VERSIONS = {"compute-values": 3, "generate": 1, "train": 1, "evaluate": 1}
+# (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
+# generate 2: shards with dimension names; evaluate 2: every test task, metrics v2).
+VERSIONS = {"compute-values": 4, "generate": 2, "train": 1, "evaluate": 2}
 
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
@@ -57,7 +58,14 @@ def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
     if variant == "nodstb":
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
     return {"robot": robot, "buildings": buildings, "resolution": cfg.buildings.resolution,
-            "tasks": cfg.section("tasks"), "values": cfg.section("values")}
+            "tasks": cfg.section("tasks"), "values": cfg.section("values"),
+            "test_tasks": solves_test_tasks(cfg, variant)}
+
+
+def solves_test_tasks(cfg: Config, variant: str) -> bool:
+    """Whether a value-map variant solves the test tasks' TTR: 'dstb' always (its expert bins
+    them by difficulty), another only when an expert planning with it is evaluated."""
+    return variant == "dstb" or any(EXPERT_VARIANT[e] == variant for e in evaluated_experts(cfg))
 
 
 def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:

@@ -43,8 +43,9 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
     start = time.perf_counter()
     leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
     with art.lock() if leader else contextlib.nullcontext():
-        summary = train(_spec(cfg, head, session.workers), shards, shards, manifest["normalization"],
-                        art.path, progress=session.progress, split=split)
+        train_shards, val_shards = split.get("train_shards", shards), split.get("val_shards", shards)
+        summary = train(_spec(cfg, head, session.workers), train_shards, val_shards,
+                        manifest["normalization"], art.path, progress=session.progress, split=split)
         if leader:
             art.write_manifest({"head": head, "expert": expert, "model": MODEL, "summary": summary,
                                 "split": split}, cfg.to_dict(), {"generate": data.key})

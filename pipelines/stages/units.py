@@ -6,6 +6,8 @@ import concurrent.futures as cf
 import hashlib
 import json
 import multiprocessing
+import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -128,7 +130,9 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
             yield unit.name, execute_unit(fn, artifact, unit)
     else:
         ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                    initializer=_exit_with_parent,
+                                    initargs=(os.getpid(),)) as pool:
             futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
             try:
                 for fut in cf.as_completed(futures):
@@ -137,6 +141,17 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
                 for fut in futures:
                     fut.cancel()
                 raise
+
+
+def _exit_with_parent(parent: int) -> None:
+    """In a pool worker: exit at once when the stage process is gone (even after SIGKILL),
+    instead of going on with queued units that nothing will commit."""
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _dispatch_dask(fn, artifact, todo, scheduler):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pipelines.simulation import Task, TaskError, TaskRules, sample_tasks, validate_task
+from pipelines.simulation.tasks import path_box
 from pipelines.world.occupancy import OccupancyMap
 
 
@@ -126,3 +127,41 @@ def test_windowed_geodesic_equals_the_full_map_field(two_rooms):
     near = full <= 3.0
     assert near.sum() > 1000
     np.testing.assert_allclose(local[near], full[near], atol=1e-9)
+
+
+def test_starts_per_goal_share_a_goal_and_obey_the_rules(two_rooms):
+    rules = TaskRules()
+    tasks = sample_tasks(two_rooms, 12, seed=5, starts_per_goal=4)
+    assert len(tasks) == 12 and len({t.task_id for t in tasks}) == 12
+    groups = {}
+    for t in tasks:
+        groups.setdefault(t.goal_id, []).append(t)
+    assert all(t.goal_id for t in tasks) and len(groups) <= 6  # up to 4 starts a goal
+    assert max(len(g) for g in groups.values()) == 4
+    for group in groups.values():
+        assert len({t.goal for t in group}) == 1 and len({t.start for t in group}) == len(group)
+        for t in group:
+            geo = float(two_rooms.geodesic_at(np.array(t.goal), np.array(t.start[:2])))
+            assert brute_clearance(two_rooms, t.start[:2]) > rules.start_clearance
+            assert rules.min_geodesic <= geo <= rules.max_geodesic + 0.05
+    assert sample_tasks(two_rooms, 12, seed=5, starts_per_goal=4) == tasks
+
+
+def test_one_start_per_goal_keeps_the_old_tasks(two_rooms, tasks):
+    again = sample_tasks(two_rooms, 40, seed=3, starts_per_goal=1)
+    assert again == tasks and not any(t.goal_id for t in again)
+    assert "goal_id" not in again[0].to_dict()
+    shared = Task("b-1", "b", (1.0, 1.0, 0.0), (2.0, 2.0), "b-g0")
+    assert Task.from_dict(json.loads(json.dumps(shared.to_dict()))) == shared
+
+
+def test_path_box_holds_a_path_that_leaves_the_start_goal_box():
+    # a U-shaped corridor: start and goal at the bottom of its two arms, the way round at the top
+    occ = np.ones((80, 80), bool)
+    occ[5:75, 5:25] = False  # left arm, x 0.25 to 1.25 m, y 0.25 to 3.75 m
+    occ[5:75, 55:75] = False  # right arm
+    occ[55:75, 5:75] = False  # the bend at the top, y 2.75 to 3.75 m
+    u = OccupancyMap(occ, 0.05, name="u")
+    x0, x1, y0, y1 = path_box(u, (0.75, 0.75, 0.0), (3.25, 0.75))
+    assert x0 <= 0.75 and x1 >= 3.25 and y0 <= 0.75
+    assert y1 > 3.0  # the path climbs to the bend, far outside the start-goal box (y = 0.75)
