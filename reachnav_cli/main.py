@@ -181,5 +181,23 @@ def verify(session):
     _stage("verify", session, False)
 
 
+@cli.command()
+@click.argument("model", type=click.Path(dir_okay=False, exists=True))
+@click.argument("out", type=click.Path(dir_okay=False))
+def export(model, out):
+    """Write MODEL.pt (from train) as TorchScript OUT.pt: torch.jit.load runs it without reachnav.
+
+    The module takes (image uint8 (B, H, W, 3), goal (B, 2), speed (B, 2) = [v, w]) and returns
+    the waypoint (B, 3) [x, y, theta] in the robot frame, or the controls (B, K, 2).
+    """
+    from pipelines.api import export_torchscript
+
+    try:
+        meta = export_torchscript(model, out)
+    except (ValueError, OSError, RuntimeError) as err:
+        _fail(f"export: {err}")
+    click.echo(f"{out}: TorchScript, {meta['head']} head; outputs {meta['outputs']}")
+
+
 if __name__ == "__main__":
     cli()
