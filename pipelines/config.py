@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -17,6 +20,73 @@ DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 class ConfigError(ValueError):
     """A config that cannot be used; the message names the file and the dotted key."""
+
+
+SAFE_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+SAFE_NAME_RULE = "letters, digits, '.', '_' and '-', not starting with '.'"
+NAME_MAX = 128
+
+
+def check_name(value, where: str, field_name: str) -> str:
+    """A building name or task id, checked to be data and not a path; ConfigError naming it.
+
+    Names become folder names in the workspace (units/ttc-<building>, units/ttr-<task>), so they
+    may hold only SAFE_NAME_RULE: no separators, no '..', nothing hidden.
+    """
+    if not isinstance(value, str) or not SAFE_NAME.fullmatch(value) or len(value) > NAME_MAX:
+        raise ConfigError(f"{where}: {field_name}: {value!r} is not a valid name (use only "
+                          f"{SAFE_NAME_RULE}, at most {NAME_MAX} characters)")
+    return value
+
+
+def _as_name(value):
+    """Integer ids and names read as their decimal text (as str() always did); others as they are."""
+    return str(value) if isinstance(value, int) and not isinstance(value, bool) else value
+
+
+def task_file_names(items: list, where: str) -> list:
+    """The task id of each item of a task file (default <building>-<index:04d>), checked.
+
+    task_id and a non-empty goal_id must be safe names (check_name) and task ids unique in the
+    file; ConfigError naming the file (`where`), the task's index and field, and the value.
+    Items that are not objects get None (read_task_file reports them).
+    """
+    ids, seen = [], {}
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            ids.append(None)
+            continue
+        task_id = _as_name(item.get("task_id", f"{item.get('building')}-{i:04d}"))
+        check_name(task_id, where, f"task {i}: task_id")
+        goal_id = _as_name(item.get("goal_id") or "")
+        if goal_id != "":
+            check_name(goal_id, where, f"task {i}: goal_id")
+        if task_id in seen:
+            raise ConfigError(f"{where}: task {i}: task_id {task_id!r} is already used by task "
+                              f"{seen[task_id]}; task ids must be unique in the file")
+        seen[task_id] = i
+        ids.append(task_id)
+    return ids
+
+
+def building_entry_name(entry) -> str | None:
+    """The name a building entry gets: its `name`, procedural-<seed>, or its file's stem.
+
+    None for an entry too malformed to name (the building loader reports it). Must agree with
+    pipelines.world.buildings.load_building.
+    """
+    if not isinstance(entry, dict):
+        return None
+    name = entry.get("name")
+    if name is not None and name != "":
+        return _as_name(name)
+    if "procedural" in entry:
+        fields = entry["procedural"] or {}
+        return f"procedural-{fields.get('seed', 0)}" if isinstance(fields, dict) else None
+    for kind in ("rosmap", "mesh"):
+        if isinstance(entry.get(kind), (str, Path)):
+            return Path(entry[kind]).expanduser().stem
+    return None
 
 
 def _f(default, lo=None, hi=None, doc=""):
@@ -163,7 +233,9 @@ class Config:
     @classmethod
     def from_dict(cls, data: dict, where: str = "<artifact config>") -> Config:
         """A config from its resolved plain-data form (as written into artifacts), validated."""
-        return _build(cls, data, "", Path(where))
+        cfg = _build(cls, data, "", Path(where))
+        _check_whole(cfg, Path(where))
+        return cfg
 
     @property
     def base_dir(self) -> Path:
@@ -177,6 +249,7 @@ CHOICES = {
     "train.backbone": {"small", "resnet50"},
     "train.split_by": {"episode", "building"},
 }
+AGENT_KINDS = ("wayptnav", "e2e", "expert")  # evaluate.agents: <kind>-<expert>
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
@@ -193,7 +266,57 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
     for item in overrides:
         _apply_override(data, item, path)
     cfg = _build(Config, data, "", path)
-    return dataclasses.replace(cfg, source=str(path.resolve()))
+    _check_whole(cfg, path)
+    cfg = dataclasses.replace(cfg, source=str(path.resolve()))
+    _check_task_file(cfg)
+    return cfg
+
+
+def _check_task_file(cfg: Config) -> None:
+    """Check the names in tasks.file at load time, before any stage writes (when it is readable)."""
+    if not cfg.tasks.file:
+        return
+    task_path = cfg.base_dir / cfg.tasks.file
+    try:
+        items = json.loads(task_path.read_text())
+    except (OSError, ValueError):
+        return  # missing or not JSON: read_task_file says so, naming the file
+    if isinstance(items, list):
+        task_file_names(items, str(task_path))
+
+
+def _check_whole(cfg: Config, path: Path) -> None:
+    """Checks across fields: building names, evaluate agents and sweep frequencies."""
+    seen: dict[str, str] = {}
+    for split in ("train", "test"):
+        for i, entry in enumerate(getattr(cfg.buildings, split)):
+            key = f"buildings.{split}[{i}]"
+            name = building_entry_name(entry)
+            if name is None:
+                continue  # malformed entries are reported by the building loader, by entry
+            field_name = f"{key}.name" if isinstance(entry, dict) and entry.get("name") else key
+            check_name(name, str(path), f"{field_name} (building name)")
+            if name in seen:
+                raise ConfigError(f"{path}: {field_name}: the building name {name!r} is already "
+                                  f"used by {seen[name]}; give entries distinct `name`s")
+            seen[name] = key
+    agents = cfg.evaluate.agents
+    if not agents:
+        raise ConfigError(f"{path}: evaluate.agents: empty; name at least one agent, e.g. "
+                          "wayptnav-reachability")
+    experts = sorted(CHOICES["generate.experts"])
+    for agent in agents:
+        kind, _, expert = agent.partition("-") if isinstance(agent, str) else ("", "", "")
+        if kind not in AGENT_KINDS or expert not in experts:
+            raise ConfigError(f"{path}: evaluate.agents: {agent!r} is not <kind>-<expert> with kind "
+                              f"one of {list(AGENT_KINDS)} and expert one of {experts}")
+    if len(set(agents)) != len(agents):
+        dupe = next(a for a in agents if agents.count(a) > 1)
+        raise ConfigError(f"{path}: evaluate.agents: {dupe!r} is listed twice")
+    for hz in cfg.evaluate.sweep_hz:
+        if (not isinstance(hz, (int, float)) or isinstance(hz, bool) or not math.isfinite(hz)
+                or hz <= 0):
+            raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
 
 
 def _apply_override(data: dict, item: str, path: Path) -> None:
@@ -244,6 +367,8 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
     if not ok:
         raise ConfigError(f"{path}: {key}: expected {origin.__name__}, got {raw!r}")
     value = float(raw) if origin is float else raw
+    if origin is float and not math.isfinite(value):
+        raise ConfigError(f"{path}: {key}: {value!r} is not a finite number")
     lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
     if lo is not None and value < lo or hi is not None and value > hi:
         raise ConfigError(f"{path}: {key}: {value!r} is out of range [{lo}, {hi}]")

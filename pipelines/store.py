@@ -27,17 +27,36 @@ STAGES = ("compute-values", "generate", "train", "evaluate")
 
 
 def ttc_unit(building: str) -> str:
-    """The compute-values unit of a building's TTC map."""
-    return f"ttc-{building}"
+    """The compute-values unit of a building's TTC map (StoreError for a name that is a path)."""
+    return check_unit_name(f"ttc-{building}")
 
 
 def ttr_unit(task: dict) -> str:
     """The compute-values unit of a task's TTR map: one per goal, shared by tasks of one goal_id."""
-    return f"ttr-{task.get('goal_id') or task['task_id']}"
+    return check_unit_name(f"ttr-{task.get('goal_id') or task['task_id']}")
 
 
 class StoreError(RuntimeError):
     """An artifact that cannot be read or written as asked."""
+
+
+def check_unit_name(name: str) -> str:
+    """A unit name is one path component: no separator, not '.', '..' or hidden; StoreError if not."""
+    if (not isinstance(name, str) or not name or name.startswith(".") or "/" in name
+            or "\\" in name or os.sep in name or (os.altsep and os.altsep in name)
+            or "\0" in name or ".." in name):
+        raise StoreError(f"unit name {name!r}: not a plain folder name (no separators, no '..', "
+                         "not starting with '.')")
+    return name
+
+
+def inside(folder: Path, name: str) -> Path:
+    """folder / name, checked to resolve (symlinks followed) inside folder; StoreError if not."""
+    path = folder / name
+    base = folder.resolve()
+    if not path.resolve().is_relative_to(base):
+        raise StoreError(f"{path}: resolves to {path.resolve()}, outside {base}")
+    return path
 
 
 def canonical_json(data) -> str:
@@ -93,14 +112,41 @@ class Artifact:
 
     @property
     def done(self) -> bool:
-        """True when the manifest exists (the stage finished)."""
-        return self.manifest_path.is_file()
+        """True when the manifest exists and reads as a JSON object (the stage finished).
+
+        A truncated or otherwise invalid manifest is damage, not completion: see `damage`.
+        """
+        return self._read_manifest()[0] is not None
+
+    @property
+    def damage(self) -> str | None:
+        """Why the manifest that exists cannot be read (e.g. truncated); None when intact or absent."""
+        return self._read_manifest()[1]
+
+    def _read_manifest(self) -> tuple[dict | None, str | None]:
+        """(manifest, None), (None, why it is damaged) or (None, None) when there is none."""
+        path = self.manifest_path
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            return None, None
+        except (OSError, UnicodeDecodeError) as err:
+            return None, f"{path}: damaged manifest, unreadable ({err})"
+        try:
+            data = json.loads(text)
+        except ValueError as err:
+            return None, f"{path}: damaged manifest, not valid JSON ({err})"
+        if not isinstance(data, dict):
+            return None, f"{path}: damaged manifest, expected a JSON object"
+        return data, None
 
     def manifest(self) -> dict:
-        """The manifest, checked for this artifact's format version."""
-        if not self.done:
+        """The manifest, checked to be intact and of this artifact's format version."""
+        data, damage = self._read_manifest()
+        if damage:
+            raise StoreError(f"{damage}; rerun `reachnav {self.stage}` to redo it")
+        if data is None:
             raise StoreError(f"{self.path}: not finished (no {MANIFEST}); run `reachnav {self.stage}`")
-        data = json.loads(self.manifest_path.read_text())
         if data.get("format_version") != self.version:
             raise StoreError(
                 f"{self.manifest_path}: format version {data.get('format_version')}, this reachnav "
@@ -116,8 +162,8 @@ class Artifact:
         return data
 
     def unit_path(self, name: str) -> Path:
-        """Final location of a work unit."""
-        return self.path / UNITS / name
+        """Final location of a work unit, checked to be one folder inside this artifact's units/."""
+        return inside(self.path / UNITS, check_unit_name(name))
 
     def unit_done(self, name: str) -> bool:
         """True when a unit has been committed."""
@@ -195,9 +241,12 @@ class Store:
         return sorted(p.name for p in folder.iterdir() if p.is_dir())
 
     def state(self, art: Artifact) -> str:
-        """'done', 'partial' (started, not finished), 'stale' (only other configs' artifacts) or 'missing'."""
+        """'done', 'damaged' (a manifest that cannot be read), 'partial' (started, not finished),
+        'stale' (only other configs' artifacts) or 'missing'."""
         if art.done:
             return "done"
+        if art.damage:
+            return "damaged"
         if art.path.exists():
             return "partial"
         return "stale" if self.existing(art.stage) else "missing"

@@ -17,7 +17,13 @@ from tqdm import tqdm
 
 from pipelines.datasets import DatasetError
 from pipelines.learning.augment import AugmentSpec, augment
-from pipelines.learning.checkpoints import last_checkpoint, load_checkpoint, save_checkpoint
+from pipelines.learning.checkpoints import (
+    last_checkpoint,
+    load_checkpoint,
+    plain,
+    safe_load,
+    save_checkpoint,
+)
 from pipelines.learning.data import TARGET, ShardDataset
 from pipelines.learning.models import ModelConfig, NavNet
 
@@ -228,7 +234,10 @@ def plot_loss_curve(metrics_path, png_path) -> None:
 
 
 def export_model(path, model: NavNet, stats: dict, extra: dict) -> None:
-    """Write a self-describing model file: format, version, config, head, stats, weights, extras."""
+    """Write a self-describing model file: format, version, config, head, stats, weights, extras.
+
+    Only tensors and plain data (checkpoints.plain), so load_exported reads it with weights_only.
+    """
     payload = {
         "format": EXPORT_FORMAT,
         "format_version": EXPORT_VERSION,
@@ -238,14 +247,19 @@ def export_model(path, model: NavNet, stats: dict, extra: dict) -> None:
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         **extra,
     }
+    payload = plain(payload, "model export")
     tmp = Path(str(path) + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)
 
 
 def load_exported(path, device: str = "cpu") -> NavNet:
-    """A model from export_model in eval mode; its metadata (without weights) is `model.exported`."""
-    payload = torch.load(path, map_location=device, weights_only=False)
+    """A model from export_model in eval mode; its metadata (without weights) is `model.exported`.
+
+    Read with weights_only=True: a file holding anything but tensors and plain data is refused
+    (checkpoints.CheckpointError, a ValueError) without running any of it.
+    """
+    payload = safe_load(path, "model export", map_location=device)
     if not isinstance(payload, dict) or payload.get("format") != EXPORT_FORMAT:
         raise ValueError(f"{path}: not a {EXPORT_FORMAT} export")
     if payload["format_version"] > EXPORT_VERSION:

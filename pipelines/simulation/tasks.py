@@ -233,8 +233,21 @@ def _window(map: OccupancyMap, xy, radius: float) -> tuple[slice, slice]:
     return slice(max(iy - r, 0), min(iy + r + 1, ny)), slice(max(ix - r, 0), min(ix + r + 1, nx))
 
 
+def check_task_names(task: Task) -> None:
+    """Raise TaskError unless the task id and goal id are safe names (they become folder names)."""
+    from pipelines.config import SAFE_NAME, SAFE_NAME_RULE
+
+    for field_name, value in (("task_id", task.task_id), ("goal_id", task.goal_id)):
+        if field_name == "goal_id" and not value:
+            continue
+        if not isinstance(value, str) or not SAFE_NAME.fullmatch(value):
+            raise TaskError(f"task {task.task_id!r}: {field_name} {value!r} is not a valid name "
+                            f"(use only {SAFE_NAME_RULE})")
+
+
 def validate_task(map: OccupancyMap, task: Task) -> None:
-    """Raise TaskError (a ValueError) naming the task if its start or goal is unusable."""
+    """Raise TaskError (a ValueError) naming the task if its names, start or goal are unusable."""
+    check_task_names(task)
     start, goal = np.asarray(task.start[:2], float), np.asarray(task.goal, float)
     for what, xy in (("start", start), ("goal", goal)):
         if not map.inside(xy):

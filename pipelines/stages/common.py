@@ -93,6 +93,9 @@ def camera_of(cfg: Config) -> CameraSpec:
 def require(art: Artifact, what: str, how: str) -> dict:
     """The manifest of an upstream artifact, or a clear error saying which stage to run."""
     if not art.done:
+        damage = art.damage
+        if damage:
+            raise StoreError(f"{what}: {damage}; run `{how}` again to redo it")
         raise StoreError(f"{what} ({art.stage}/{art.key}) is not computed: run `{how}` first "
                          "with the same --config and --set options")
     return art.manifest()

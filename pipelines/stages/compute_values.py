@@ -97,8 +97,13 @@ def solved_tasks(cfg: Config, variant: str, tasks: list[dict]) -> list[dict]:
 
 
 def read_task_file(path: Path, by_name: dict) -> list:
-    """Tasks from a JSON list of {building, start: [x, y, phi], goal: [x, y]}."""
-    from pipelines.simulation.tasks import Task
+    """Tasks from a JSON list of {building, start: [x, y, phi], goal: [x, y]}.
+
+    Optional `task_id` and `goal_id` are names (pipelines.config.check_name): they become folder
+    names, so a bad or repeated task_id is a ConfigError naming the file, the field and the value.
+    """
+    from pipelines.config import task_file_names
+    from pipelines.simulation.tasks import Task, TaskError
 
     if not path.is_file():
         raise ConfigError(f"tasks.file: {path} not found")
@@ -110,16 +115,25 @@ def read_task_file(path: Path, by_name: dict) -> list:
         raise ConfigError(f"{path}: expected a JSON list of tasks")
     tasks = []
     for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ConfigError(f"{path}: task {i}: expected an object like "
+                              '{"building": ..., "start": [x, y, phi], "goal": [x, y]}')
         missing = [k for k in ("building", "start", "goal") if k not in item]
         if missing:
             raise ConfigError(f"{path}: task {i}: missing field {missing[0]!r}")
         if item["building"] not in by_name:
             raise ConfigError(f"{path}: task {i}: unknown building {item['building']!r} "
                               f"(configured: {', '.join(by_name)})")
-        if len(item["start"]) != 3 or len(item["goal"]) != 2:
+        if (not isinstance(item["start"], list) or not isinstance(item["goal"], list)
+                or len(item["start"]) != 3 or len(item["goal"]) != 2):
             raise ConfigError(f"{path}: task {i}: start must be [x, y, phi] and goal [x, y]")
-        tasks.append(Task.from_dict({"task_id": item.get("task_id", f"{item['building']}-{i:04d}"),
-                                     **item}))
+    ids = task_file_names(items, str(path))
+    for i, item in enumerate(items):
+        goal_id = item.get("goal_id") or ""
+        try:
+            tasks.append(Task.from_dict({**item, "task_id": ids[i], "goal_id": goal_id}))
+        except (TaskError, TypeError, ValueError) as err:
+            raise ConfigError(f"{path}: task {i}: {err}") from None
     return tasks
 
 

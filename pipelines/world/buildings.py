@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from pipelines.config import check_name
 from pipelines.world.mesh import load_mesh_building
 from pipelines.world.occupancy import MapError, OccupancyMap
 from pipelines.world.procedural import ProceduralSpec, procedural_map
@@ -42,15 +43,23 @@ class Building:
 
 
 def load_building(entry: dict, base_dir) -> Building:
-    """Build the Building a config entry describes; relative paths are taken from `base_dir`."""
+    """Build the Building a config entry describes; relative paths are taken from `base_dir`.
+
+    The name (the entry's `name`, procedural-<seed> or the file's stem) must be a safe name
+    (pipelines.config.check_name): it becomes a folder name in the workspace. ConfigError if not.
+    """
     kind = _kind(entry)
     name = entry.get("name")
+    if name is not None and name != "":
+        name = check_name(str(name) if isinstance(name, int) and not isinstance(name, bool)
+                          else name, f"building entry {entry!r}", "name")
     if kind == "procedural":
         spec = procedural_spec(entry)
-        name = name or f"procedural-{spec.seed}"
+        name = check_name(name or f"procedural-{spec.seed}", f"building entry {entry!r}", "name")
         omap, rooms = procedural_map(spec, name)
-        return Building(str(name), omap, kind, rooms=rooms)
+        return Building(name, omap, kind, rooms=rooms)
     path = _path(entry[kind], base_dir, entry)
+    name = check_name(name or path.stem, f"building entry {entry!r}", "name")
     if kind == "rosmap":
         omap = load_rosmap(path, name=name)
         return Building(omap.name, omap, kind)

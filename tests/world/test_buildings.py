@@ -116,3 +116,28 @@ def test_fingerprint_of_a_mesh(box_mesh):
     before = building_fingerprint(entry, "/")
     box_mesh.write_bytes(box_mesh.read_bytes() + b"\0")
     assert building_fingerprint(entry, "/") != before
+
+
+@pytest.mark.parametrize("entry", [
+    {"procedural": {"seed": 1}, "name": "../../../../x"},
+    {"procedural": {"seed": 1}, "name": "a/b"},
+    {"procedural": {"seed": 1}, "name": ".."},
+    {"procedural": {"seed": 1}, "name": ".hidden"},
+])
+def test_building_names_that_are_paths_are_refused(entry):
+    from pipelines.config import ConfigError
+
+    with pytest.raises(ConfigError, match="name: .* is not a valid name") as err:
+        load_building(entry, DATA)
+    assert repr(entry["name"]) in str(err.value) and "building entry" in str(err.value)
+
+
+def test_a_rosmap_named_by_an_unsafe_file_stem_is_refused(tmp_path):
+    from pipelines.config import ConfigError
+
+    for name in ("depot.yaml", "depot.pgm"):
+        shutil.copy(DATA / "maps" / name, tmp_path / name)
+    (tmp_path / "..depot.yaml").write_text((tmp_path / "depot.yaml").read_text())
+    with pytest.raises(ConfigError, match="'..depot' is not a valid name"):
+        load_building({"rosmap": "..depot.yaml"}, tmp_path)
+    assert load_building({"rosmap": "..depot.yaml", "name": "depot2"}, tmp_path).name == "depot2"
