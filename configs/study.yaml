@@ -1,6 +1,8 @@
 # The study (`make study`): the paper's comparison at laptop scale, under an hour on 2 cores.
-# WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert data,
-# evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training tasks.
+# WayPtNav trained on ReachabilityCost and ReachabilityCost-NoDstb expert data, evaluated with both
+# experts on 100 tasks in two held-out buildings, and on 30 training tasks. WayPtNav-HeuristicsCost
+# and the E2E agents are left out of the hour: the heuristic expert times out on most training
+# tasks (each a full 80 s episode), about 85 min of generate on 2 cores.
 # How it differs from the paper: see the README's "Study" section.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
@@ -24,11 +26,11 @@ tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed:
 # 0.15 m/s speed steps (0 and 0.6 are nodes), 16 headings, TTC at 0.1 m, 1 m margin
 values: {xy_spacing: 0.1, ttc_spacing: 0.1, v_cells: 7, v_lo: -0.15, v_hi: 0.75, phi_cells: 16, window_margin: 1.0}
 # the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples
-generate: {experts: [reachability, heuristic, reachability-nodstb], replan_s: 0.5, episodes_per_shard: 12}
+generate: {experts: [reachability, reachability-nodstb], replan_s: 0.5, episodes_per_shard: 12}
 train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 8, batch_size: 48, lr: 5.0e-4}
 evaluate:
-  agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
-           expert-reachability, expert-heuristic]
+  agents: [wayptnav-reachability, wayptnav-reachability-nodstb, expert-reachability,
+           expert-heuristic]
   replan_hz: 4.0
   plot_tasks: 4
   train_tasks: 30

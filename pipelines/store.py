@@ -81,6 +81,21 @@ def package_versions() -> dict[str, str]:
     return out
 
 
+def provenance() -> dict:
+    """The code revision (git, when the package runs from a checkout), Python and platform."""
+    import platform
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"],
+                             capture_output=True, text=True, timeout=10).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        rev = None
+    return {"code_revision": rev, "python": platform.python_version(),
+            "platform": platform.platform()}
+
+
 def write_json_atomic(path: Path, data) -> None:
     """Write JSON through a temporary file and os.replace, so readers never see half a file."""
     tmp = path.with_name(path.name + PARTIAL)
@@ -157,7 +172,8 @@ class Artifact:
         """Finish the artifact: record version, config, packages and upstream keys, atomically."""
         data = {"stage": self.stage, "key": self.key, "format_version": self.version,
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "config": config, "upstream": upstream, "packages": package_versions(), **body}
+                "config": config, "upstream": upstream, "packages": package_versions(),
+                "provenance": provenance(), **body}
         write_json_atomic(self.manifest_path, data)
         return data
 

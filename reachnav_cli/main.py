@@ -53,6 +53,7 @@ def _fail(message: str, code: int = 2):
               help="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead of "
                    "sampling (the same as --set tasks.file=FILE).")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
+@click.version_option(package_name="reachnav", prog_name="reachnav")
 @click.pass_context
 def cli(ctx, config_path, overrides, workspace, workers, tasks_file, quiet):
     """reachnav: visual navigation supervision from Hamilton-Jacobi reachability.

@@ -228,3 +228,18 @@ def test_split_by_building_and_training_tasks(tmp_path):
     ids = {e["task_id"] for e in on_train["episodes"]["WayPtNav-ReachabilityCost"]}
     assert {i.rsplit("-", 1)[0] for i in ids} == {"procedural-1", "procedural-3"}
     assert "Closed loop on training tasks" in next((tmp_path / "evaluate").glob("*/report.md")).read_text()
+
+
+def test_another_cap_works_end_to_end(tmp_path):
+    from pipelines.api import open_value_map
+
+    sets = ["--set", "values.cap=50", "--set", "generate.experts=[reachability]"]
+    reachnav(tmp_path, *sets, "--workers", "2", "compute-values")
+    out = reachnav(tmp_path, *sets, "--workers", "2", "generate").stdout
+    values = next((tmp_path / "compute-values").glob("*/manifest.json")).parent
+    for path in values.glob("units/*/values.zarr"):
+        vmap = open_value_map(path)
+        assert vmap.cap == 50.0 and float(vmap.function.values.max()) <= 50.0
+    tasks = json.loads((values / "manifest.json").read_text())["tasks"]
+    assert all(t["reachable"] == (t["start_ttr"] < 0.999 * 50.0) for t in tasks)
+    assert "samples" in out and any((tmp_path / "generate").glob("*/manifest.json"))

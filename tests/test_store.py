@@ -186,3 +186,28 @@ def test_status_shows_a_damaged_manifest(tmp_path):
     manifest.write_text('{"stage": "compute-values", "key": "')  # cut off mid-write
     shown = CliRunner().invoke(cli, args)
     assert shown.exit_code == 0 and shown.output.splitlines()[0].split()[-1] == "damaged"
+
+
+def test_verify_of_an_empty_workspace_fails_and_version_is_shown(tmp_path):
+    from click.testing import CliRunner
+
+    from pipelines.config import CONFIG_DIR
+    from reachnav_cli.main import cli
+
+    args = ["--config", str(CONFIG_DIR / "demo.yaml"), "--workspace", str(tmp_path), "verify"]
+    empty = CliRunner().invoke(cli, args)
+    assert empty.exit_code != 0 and "no finished artifact" in empty.output
+    version = CliRunner().invoke(cli, ["--version"])
+    assert version.exit_code == 0 and "reachnav, version" in version.output
+
+
+def test_manifests_record_code_revision_python_and_platform(tmp_path):
+    import platform
+
+    art = Store(tmp_path).artifact("train", {"a": 1}, {}, 1)
+    with art.lock():
+        written = art.write_manifest({}, {}, {})
+    prov = written["provenance"]
+    assert prov["python"] == platform.python_version() and prov["platform"]
+    assert prov["code_revision"]  # the git revision of this checkout
+    assert art.manifest()["provenance"] == prov

@@ -129,15 +129,16 @@ class ReachabilityCost:
     """TTR(z) + alpha (ttc_max - TTC(z)): the paper's cost, and nothing more (no goal-distance term).
 
     The TTR belongs to one goal; `goal_xy` (if given) is checked against the planner's goal, and
-    `with_goal(goal_xy, ttr)` swaps in the TTR of a new goal.
+    `with_goal(goal_xy, ttr)` swaps in the TTR of a new goal. The caps (the lookups' value off the
+    grid, and TTC_max) are the value maps' own unless given.
     """
 
     ttr: object
     ttc: object
     alpha: float = 30.0
-    ttc_max: float = VALUE_CAP
-    ttr_cap: float = VALUE_CAP
-    ttc_cap: float = VALUE_CAP
+    ttc_max: float | None = None  # None: the TTC map's cap
+    ttr_cap: float | None = None  # None: the TTR map's cap
+    ttc_cap: float | None = None
     goal_xy: tuple[float, float] | None = None
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
@@ -146,12 +147,15 @@ class ReachabilityCost:
     def __post_init__(self):
         object.__setattr__(self, "_ttr", value_arrays(self.ttr, "ReachabilityCost.ttr"))
         object.__setattr__(self, "_ttc", value_arrays(self.ttc, "ReachabilityCost.ttc"))
+        for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))
         object.__setattr__(self, "_combined", combined_values(self._ttr, self._ttc, self.alpha,
                                                               self.ttc_max))
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
-        """The same cost with the TTR solved for another goal."""
-        return replace(self, ttr=ttr, goal_xy=(float(goal_xy[0]), float(goal_xy[1])))
+        """The same cost with the TTR solved for another goal (and that map's cap)."""
+        return replace(self, ttr=ttr, ttr_cap=None, goal_xy=(float(goal_xy[0]), float(goal_xy[1])))
 
     def for_goal(self, goal_xy) -> ReachabilityCost:
         """This cost if its TTR is for goal_xy (or its goal is unknown); an error otherwise."""

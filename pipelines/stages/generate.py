@@ -165,8 +165,7 @@ def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path
     else:
         ttr = read_value_map(values_dir / UNITS / ttr_unit(task) / VALUES)
         ttc = read_value_map(values_dir / UNITS / ttc_unit(building.name) / VALUES)
-        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha, ttc_max=ttc.cap,
-                                ttr_cap=ttr.cap, ttc_cap=ttc.cap)
+        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha)  # caps: the maps' own
     return waypoint_tracker(cfg, cost)
 
 

@@ -114,3 +114,15 @@ def test_heuristic_cost_for_a_new_goal_recomputes_the_distances():
     other = cost.for_goal((1.0, 1.5))
     s = np.array([[[1.0, 1.5, 0.0, 0.0]]], np.float32)
     assert other.evaluate(s, np.zeros(3))[0] < cost.evaluate(s, np.zeros(3))[0]
+
+
+def test_reachability_cost_reads_the_value_maps_own_caps(make_value_map):
+    ttr, ttc = make_value_map(ttr_fn, 5, 5), make_value_map(ttc_fn, 5, 5)
+    ttr.cap, ttc.cap = 50.0, 40.0
+    cost = ReachabilityCost(ttr, ttc)
+    assert (cost.ttr_cap, cost.ttc_cap, cost.ttc_max) == (50.0, 40.0, 40.0)
+    off_grid = np.array([[[10.0, 10.0, 0.2, 0.0]]], np.float32)
+    assert np.allclose(cost.evaluate(off_grid, np.zeros(3)), 50.0 + 30.0 * (40.0 - 40.0))
+    other = make_value_map(ttr_fn, 5, 5)
+    other.cap = 20.0
+    assert cost.with_goal((1.0, 1.0), other).ttr_cap == 20.0  # a new goal's map, its cap
