@@ -9,17 +9,18 @@ robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, 
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
 buildings:
   resolution: 0.05
-  # office-like plans: doors 0.8 to 1.2 m, 30% of them narrow (0.6 to 0.75 m), corridors 1.2 to 2.5 m
+  # office-like plans: rooms 3.5 to 7 m, doors 0.8 to 1.4 m, 20% of them narrow (0.6 to 0.75 m),
+  # corridors 1.2 to 2.5 m, 5% of the floor furniture
   train:
-    - procedural: {seed: 1, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 2, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 3, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 4, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 5, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 6, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
+    - procedural: {seed: 1, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 2, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 3, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 4, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 5, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 6, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
   test:
-    - procedural: {seed: 101, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
-    - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.3}
+    - procedural: {seed: 101, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
 # 8 goals per training building with 6 starts each: one TTR map serves six episodes
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, TTC at 0.05 m, 2 m margin):

@@ -17,6 +17,7 @@ from pipelines.store import METRICS, Artifact, StoreError, write_json_atomic
 EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
+CHUNK = 10  # tasks per unit
 
 PAPER_NAMES = {
     "wayptnav-reachability": "WayPtNav-ReachabilityCost",
@@ -59,17 +60,16 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
-    units = [Unit(f"{agent}@{hz:g}Hz", _unit_args(cfg, plan, agent, hz, tasks))
-             for hz in frequencies(cfg) for agent in cfg.evaluate.agents]
-    train = training_sample(all_tasks, cfg.evaluate.train_tasks)
-    units += [Unit(f"{agent}@{cfg.evaluate.replan_hz:g}Hz{TRAIN_SUFFIX}",
-                   _unit_args(cfg, plan, agent, cfg.evaluate.replan_hz, train))
-              for agent in cfg.evaluate.agents if train]
+    hz0, train = cfg.evaluate.replan_hz, training_sample(all_tasks, cfg.evaluate.train_tasks)
+    units = [unit for hz in frequencies(cfg) for agent in cfg.evaluate.agents
+             for unit in _units(cfg, plan, agent, hz, tasks, "")]
+    units += [unit for agent in cfg.evaluate.agents
+              for unit in _units(cfg, plan, agent, hz0, train, TRAIN_SUFFIX)]
     start = time.perf_counter()
     with art.lock():
         report = run_units(evaluate_unit, art, units, workers=session.workers,
                            scheduler=session.scheduler, progress=session.progress, desc="evaluate")
-        doc = _metrics(cfg, art, units)
+        doc = _metrics(cfg, art, units, tasks)
         write_json_atomic(art.path / METRICS, doc)
         pictures = draw(cfg, art, doc)
         art.write_manifest({"agents": cfg.evaluate.agents, "metrics": METRICS, "report": REPORT,
@@ -107,6 +107,13 @@ def _upstream(plan: Plan) -> dict:
     out = {f"model:{h}-{e}": a for (h, e), a in plan.train.items()}
     out.update({f"values:{v}": a for v, a in plan.values.items()})
     return out
+
+
+def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):
+    """One agent's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
+    return [Unit(f"{agent}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
+                 _unit_args(cfg, plan, agent, hz, tasks[i : i + CHUNK]))
+            for i in range(0, len(tasks), CHUNK)]
 
 
 def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
@@ -187,19 +194,18 @@ def load_model(path: str, kind: str):
     return net
 
 
-def _metrics(cfg: Config, art: Artifact, units: list[Unit]) -> dict:
+def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -> dict:
     """metrics.json: per-episode records and aggregates at the table frequency, and the sweep."""
     from pipelines.evaluation.metrics import metrics_document
 
     by_hz: dict = {}
     on_train: dict = {}
-    for u in units:
+    for u in units:  # in task order within each agent and frequency
         eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
         where = on_train if u.name.endswith(TRAIN_SUFFIX) else by_hz.setdefault(u.kwargs["hz"], {})
-        where[agent_label(u.kwargs["agent"])] = eps
+        where.setdefault(agent_label(u.kwargs["agent"]), []).extend(eps)
     table = by_hz[cfg.evaluate.replan_hz]
     sweep = by_hz if len(by_hz) > 1 else None
-    tasks = next(u.kwargs["tasks"] for u in units if not u.name.endswith(TRAIN_SUFFIX))
     meta = {"replan_hz": cfg.evaluate.replan_hz, "tasks": len(tasks),
             "difficulty_from": _difficulty_reference(table),
             "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)]}

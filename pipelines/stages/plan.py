@@ -10,7 +10,7 @@ from pipelines.store import Artifact, Store
 # Format versions, part of every key: bump a stage's when its output changes for the same config
 # (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
 # generate 2: shards with dimension names; evaluate 2: every test task, metrics v2).
-VERSIONS = {"compute-values": 4, "generate": 2, "train": 1, "evaluate": 2}
+VERSIONS = {"compute-values": 4, "generate": 2, "train": 1, "evaluate": 3}
 
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
