@@ -112,6 +112,26 @@ def test_a_second_process_fails_clearly_on_a_locked_artifact(tmp_path):
         pass
 
 
+def test_force_waits_for_no_one_and_deletes_nothing_another_process_holds(tmp_path):
+    from pipelines.stages.common import finished
+
+    ctx = multiprocessing.get_context("fork")
+    ready, release = ctx.Event(), ctx.Event()
+    art = Store(tmp_path).artifact("train", {"a": 1}, {}, 1)
+    (art.path / "units" / "u0").mkdir(parents=True)
+    proc = ctx.Process(target=_hold_lock, args=(tmp_path, ready, release))
+    proc.start()
+    try:
+        assert ready.wait(30)
+        with pytest.raises(StoreError, match="another reachnav process"):
+            finished("train", art, force=True)
+        assert (art.path / "units" / "u0").is_dir()
+    finally:
+        release.set()
+        proc.join(10)
+    assert finished("train", art, force=True) is None and not (art.path / "units").exists()
+
+
 # issue 13: nothing escapes the workspace; a damaged manifest is not "done"
 
 @pytest.mark.parametrize("name", ["../../../../x", "a/b", "..", ".", "", ".hidden", "a/../b",

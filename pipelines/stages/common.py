@@ -109,7 +109,8 @@ def finished(stage: str, art: Artifact, force: bool) -> str | None:
     from pipelines.stages.units import repair
 
     if force:
-        art.reset()
+        with art.lock():  # never delete what another process is writing
+            art.reset()
     if not art.done:
         return None
     bad = repair(art)

@@ -7,6 +7,7 @@ import hashlib
 import json
 import multiprocessing
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -138,14 +139,24 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
                 for fut in cf.as_completed(futures):
                     yield futures[fut], fut.result()
             except BaseException:
-                for fut in futures:
-                    fut.cancel()
+                _stop(pool)
                 raise
 
 
+def _stop(pool: cf.ProcessPoolExecutor) -> None:
+    """Start no queued unit and drop the running ones now (their `.partial` folders are cleaned
+    at the next run) instead of waiting for them: Ctrl-C and SIGTERM end a stage at once."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        proc.terminate()
+
+
 def _exit_with_parent(parent: int) -> None:
-    """In a pool worker: exit at once when the stage process is gone (even after SIGKILL),
-    instead of going on with queued units that nothing will commit."""
+    """In a pool worker: leave Ctrl-C to the stage process (it stops the pool), and exit at once
+    when the stage process is gone (even after SIGKILL) instead of going on with queued units."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
     def watch():
         while os.getppid() == parent:
             time.sleep(1.0)
