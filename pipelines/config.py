@@ -14,11 +14,13 @@ from typing import Any, Literal
 
 import yaml
 
+from pipelines.errors import ReachnavError
+
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 
-class ConfigError(ValueError):
+class ConfigError(ReachnavError, ValueError):
     """A config that cannot be used; the message names the file and the dotted key."""
 
 

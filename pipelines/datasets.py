@@ -10,6 +10,7 @@ import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
 
+from pipelines.errors import ReachnavError
 from pipelines.zarr_meta import consolidate
 
 FORMAT_VERSION = 2  # 2: dimension_names, per-array attributes, consolidated metadata
@@ -18,7 +19,7 @@ IMAGE_BLOCK = 64  # images read at once when scanning a whole shard
 CACHE_BYTES = 64 * 2**20  # decoded row chunks kept per reader (random access revisits them)
 
 
-class DatasetError(ValueError):
+class DatasetError(ReachnavError, ValueError):
     """A shard or its columns do not match the feature schema."""
 
 

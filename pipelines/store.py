@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from pipelines.errors import ReachnavError
+
 MANIFEST = "manifest.json"
 PARTIAL = ".partial"
 LOCK = ".lock"
@@ -36,7 +38,7 @@ def ttr_unit(task: dict) -> str:
     return check_unit_name(f"ttr-{task.get('goal_id') or task['task_id']}")
 
 
-class StoreError(RuntimeError):
+class StoreError(ReachnavError, RuntimeError):
     """An artifact that cannot be read or written as asked."""
 
 

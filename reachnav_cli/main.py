@@ -77,9 +77,7 @@ def _stage(name: str, session: Session, force: bool, scheduler: str | None = Non
     """Run one stage with the shared error handling."""
     from importlib import import_module
 
-    from pipelines.config import ConfigError
-    from pipelines.store import StoreError
-    from pipelines.world.occupancy import MapError
+    from pipelines.errors import ReachnavError
 
     session.scheduler = scheduler
     module = import_module(f"pipelines.stages.{name.replace('-', '_')}")
@@ -88,10 +86,17 @@ def _stage(name: str, session: Session, force: bool, scheduler: str | None = Non
             click.echo(line)
     except KeyboardInterrupt:
         _fail(f"{name} interrupted; finished units are kept, run the same command to resume", 130)
-    except (ConfigError, StoreError, MapError, FileNotFoundError, ValueError) as err:
+    except ReachnavError as err:  # the user's input or workspace; anything else is a bug
         _fail(str(err))
     except OSError as err:
-        _fail(f"{name}: cannot write the workspace: {err}")
+        _fail(os_error(name, err))
+
+
+def os_error(what: str, err: OSError) -> str:
+    """What the system refused, and on which path: 'train: No space left on device: /ws/...'."""
+    reason = err.strerror or str(err)
+    paths = [p for p in (err.filename, err.filename2) if p is not None]
+    return f"{what}: {reason}" + "".join(f": {p}" for p in paths)
 
 
 FORCE = click.option("--force", is_flag=True, help="Recompute even if the artifact is done.")
@@ -157,11 +162,16 @@ def run(ctx, force, scheduler):
 @click.pass_obj
 def status(session):
     """Each stage's artifact key and whether it is done, partial, stale or missing."""
+    from pipelines.errors import ReachnavError
     from pipelines.stages.common import plan_for
     from pipelines.store import Store
 
     store = Store(session.workspace)
-    for stage, variant, art in plan_for(session).rows():
+    try:
+        rows = plan_for(session).rows()
+    except ReachnavError as err:
+        _fail(str(err))
+    for stage, variant, art in rows:
         click.echo(f"{stage:15s} {variant:28s} {art.key}  {store.state(art)}")
 
 
@@ -192,11 +202,14 @@ def export(model, out):
     the waypoint (B, 3) [x, y, theta] in the robot frame, or the controls (B, K, 2).
     """
     from pipelines.api import export_torchscript
+    from pipelines.errors import ReachnavError
 
     try:
         meta = export_torchscript(model, out)
-    except (ValueError, OSError, RuntimeError) as err:
+    except ReachnavError as err:
         _fail(f"export: {err}")
+    except OSError as err:
+        _fail(os_error("export", err))
     click.echo(f"{out}: TorchScript, {meta['head']} head; outputs {meta['outputs']}")
 
 

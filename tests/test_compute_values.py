@@ -52,3 +52,18 @@ def test_unreachable_tasks_are_flagged_not_dropped():
     assert [t["task_id"] for t in flagged] == ["a", "c"]
     assert [t["reachable"] for t in flagged] == [True, False]
     assert [t["task_id"] for t in unreachable] == ["c"] and "unreachable" in unreachable[0]["reason"]
+
+
+def test_a_value_map_too_large_for_memory_is_refused_before_allocation(u_corridor):
+    from types import SimpleNamespace
+
+    from pipelines.stages.compute_values import BYTES_PER_NODE, check_memory
+
+    vcfg = ValuesConfig(xy_spacing=0.1, ttc_spacing=0.05, v_cells=7, phi_cells=16)
+    cfg = SimpleNamespace(values=vcfg, source="big.yaml")
+    building = SimpleNamespace(name="u", map=u_corridor)
+    nodes = 81 * 81 * 7 * 16  # 4 x 4 m at 0.05 m
+    check_memory(cfg, [("train", building)], workers=2, available=2 * nodes * BYTES_PER_NODE)
+    with pytest.raises(ConfigError, match=r"big.yaml: building u: its TTC value map has "
+                                          r"81 x 81 x 7 x 16 nodes, .* on 2 workers"):
+        check_memory(cfg, [("train", building)], workers=2, available=nodes * BYTES_PER_NODE)

@@ -153,6 +153,13 @@ def test_bad_input_is_one_clear_line(tmp_path):
         "epochs, augment_prob, val_fraction, split_by, seed)"
 
 
+def test_no_training_building_is_named_as_the_cause(tmp_path):
+    proc = reachnav(tmp_path, "--set", "buildings.train=[]", "generate", check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (f"reachnav: error: {TINY}: buildings.train is empty: generate "
+                                   "drives the experts in the training buildings")
+
+
 def test_a_dask_cluster_makes_the_same_artifacts(finished, tmp_path):
     from distributed import LocalCluster
 
@@ -185,7 +192,8 @@ def test_an_unwritable_workspace_is_one_clear_line(tmp_path):
     blocker.write_text("a file where the workspace's parent folder should be")
     proc = reachnav(blocker / "ws", "compute-values", check=False)
     assert proc.returncode != 0
-    assert "cannot write the workspace" in proc.stderr and len(proc.stderr.splitlines()) == 1
+    assert "compute-values: Not a directory: " + str(blocker) in proc.stderr
+    assert len(proc.stderr.splitlines()) == 1
 
 
 @pytest.mark.parametrize("tasks, needle", [

@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipelines.errors import ReachnavError
+
 KEEP = 3  # checkpoints kept besides the one LAST points to
 STEP_FILE = re.compile(r"step-\d{6,}\.pt")
 _PLAIN = (bool, int, float, str)
 
 
-class CheckpointError(ValueError):
+class CheckpointError(ReachnavError, ValueError):
     """A torch file that is damaged, or refused because it holds more than tensors and plain data."""
 
 

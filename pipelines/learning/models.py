@@ -16,6 +16,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pipelines.errors import ReachnavError
+
 log = logging.getLogger(__name__)
 
 HEADS = ("wayptnav", "e2e")
@@ -23,7 +25,7 @@ BACKBONES = {"small": 64, "resnet50": 224}  # name -> default input size (pixels
 INPUT_FEATURES = ("goal", "speed")  # concatenated as [goal x, goal y, v, w]
 
 
-class BackboneWeightsError(ValueError):
+class BackboneWeightsError(ReachnavError, ValueError):
     """A backbone weights file does not match the backbone's parameter names or shapes."""
 
 

@@ -18,6 +18,7 @@ from tqdm import tqdm
 from pipelines.datasets import DatasetError
 from pipelines.learning.augment import AugmentSpec, augment
 from pipelines.learning.checkpoints import (
+    CheckpointError,
     last_checkpoint,
     load_checkpoint,
     plain,
@@ -257,13 +258,13 @@ def load_exported(path, device: str = "cpu") -> NavNet:
     """A model from export_model in eval mode; its metadata (without weights) is `model.exported`.
 
     Read with weights_only=True: a file holding anything but tensors and plain data is refused
-    (checkpoints.CheckpointError, a ValueError) without running any of it.
+    (CheckpointError) without running any of it.
     """
     payload = safe_load(path, "model export", map_location=device)
     if not isinstance(payload, dict) or payload.get("format") != EXPORT_FORMAT:
-        raise ValueError(f"{path}: not a {EXPORT_FORMAT} export")
+        raise CheckpointError(f"{path}: not a {EXPORT_FORMAT} export")
     if payload["format_version"] > EXPORT_VERSION:
-        raise ValueError(
+        raise CheckpointError(
             f"{path}: format version {payload['format_version']} is newer than {EXPORT_VERSION}"
         )
     model = NavNet(ModelConfig(**payload["config"]), payload["stats"])
@@ -302,7 +303,7 @@ def _resume(
         }
     ck = load_checkpoint(path)
     if _fixed(ck["spec"]) != _fixed(asdict(spec)) or ck["config"] != config.to_dict():
-        raise ValueError(f"{path}: checkpoint of a different spec/config; use another out_dir")
+        raise CheckpointError(f"{path}: checkpoint of a different spec/config; use another out_dir")
     model.load_state_dict(ck["model"])
     opt.load_state_dict(ck["optimizer"])
     ranks = ck["rng"]

@@ -6,10 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipelines.errors import ReachnavError
 from pipelines.world.occupancy import OccupancyMap
 
 
-class TaskError(ValueError):
+class TaskError(ReachnavError, ValueError):
     """A task that cannot be sampled or used on its map."""
 
 

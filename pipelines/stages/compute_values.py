@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 
@@ -34,6 +35,7 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
     start = time.perf_counter()
     with art.lock():
         buildings = common.buildings_of(cfg)
+        check_memory(cfg, buildings, session.workers)
         tasks = solved_tasks(cfg, variant, _tasks(cfg, art, buildings))
         entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
         units = [Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
@@ -158,6 +160,37 @@ def _unit_args(cfg: Config, variant: str, entry: dict, task: dict | None) -> dic
             "task": task}
 
 
+BYTES_PER_NODE = 16  # float32 values, the stored copy, the solver's per-node scratch
+
+
+def check_memory(cfg: Config, buildings: list, workers: int, available: int | None = None) -> None:
+    """ConfigError naming the building and the size when its TTC solve (the largest value map)
+    on every worker at once would not fit in the memory available, before any is allocated."""
+    available = available_memory() if available is None else available
+    vcfg = dataclasses.replace(cfg.values, xy_spacing=cfg.values.ttc_spacing)
+    for _, b in buildings:
+        shape = value_grid(b.map, vcfg, None).shape
+        need = int(np.prod(shape)) * BYTES_PER_NODE * max(1, workers)
+        if need > available:
+            raise ConfigError(
+                f"{cfg.source}: building {b.name}: its TTC value map has {' x '.join(map(str, shape))}"
+                f" nodes, {need / 2**30:.1f} GiB on {workers} workers, more than the "
+                f"{available / 2**30:.1f} GiB of memory available; raise values.ttc_spacing, lower "
+                "values.phi_cells or values.v_cells, or run with fewer --workers")
+
+
+def available_memory() -> int:
+    """Bytes of memory available to new allocations (MemAvailable; total memory elsewhere)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
 def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, task) -> dict:
     """Solve one value map (TTC of a building, or TTR of a task) into out/values.zarr."""
     from pipelines.config import RobotConfig, ValuesConfig
@@ -233,8 +266,8 @@ def value_grid(occ, vcfg, task: dict | None):
         y0, y1 = wy0, min(y1, pts[:, 1].max() + m)
     nx, ny = int(np.floor((x1 - x0) / h + 1e-9)) + 1, int(np.floor((y1 - y0) / h + 1e-9)) + 1
     if nx < 4 or ny < 4:
-        raise ValueError(f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
-                         "lower values.xy_spacing")
+        raise ConfigError(f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
+                          "lower values.xy_spacing")
     lo = [x0, y0, vcfg.v_lo, -np.pi]
     hi = [x0 + (nx - 1) * h, y0 + (ny - 1) * h, vcfg.v_hi, np.pi]
     return StateGrid(lo, hi, (nx, ny, vcfg.v_cells, vcfg.phi_cells))

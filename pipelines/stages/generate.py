@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipelines.config import Config
+from pipelines.config import Config, ConfigError
 from pipelines.dynamics import DT, to_robot_frame
 from pipelines.planning.expert import Expert
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import EPISODES, UNITS, Artifact, ttc_unit, ttr_unit
+from pipelines.store import EPISODES, UNITS, Artifact, StoreError, ttc_unit, ttr_unit
 
 SHARD = "shard.zarr"
 TRAJECTORIES = "trajectories.npz"
@@ -73,10 +73,16 @@ def generate_dataset(session, expert: str, art: Artifact, values: Artifact, task
                      force: bool) -> str:
     """Roll one expert out over the training tasks into shards, then write the manifest."""
     cfg: Config = session.config
+    if not cfg.buildings.train:
+        raise ConfigError(f"{cfg.source}: buildings.train is empty: generate drives the experts "
+                          "in the training buildings")
     how = "reachnav compute-values"
     common.require(values, f"the value maps for the {expert} expert", how)
     tasks = [t for t in common.require(values, "the tasks", how)["tasks"]
              if t["split"] == "train" and t["reachable"]]
+    if not tasks:
+        raise StoreError(f"{values.path}: every training task is unreachable by the value maps; "
+                         "see unreachable_tasks in its manifest")
     skip = common.finished(f"generate [{expert}]", art, force)
     if skip:
         return skip

@@ -10,11 +10,12 @@ import skfmm
 from scipy import ndimage
 
 from pipelines.dynamics import ROBOT_RADIUS
+from pipelines.errors import ReachnavError
 
 GEODESIC_CACHE = 8  # goals whose distance fields a map keeps (a worker visits many tasks)
 
 
-class MapError(ValueError):
+class MapError(ReachnavError, ValueError):
     """A building that cannot be used: bad file, no free space, and the like."""
 
 
