@@ -38,6 +38,13 @@ def array_digests(root: Path) -> dict:
     return out
 
 
+def unit_digests(root: Path) -> dict:
+    """The unit digests that the manifests of a stage folder record, by artifact and unit."""
+    return {f"{m.parent.name}/{name}": unit["digest"]
+            for m in sorted(root.glob("*/manifest.json"))
+            for name, unit in json.loads(m.read_text())["units"].items()}
+
+
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A workspace where the whole pipeline ran once, stage by stage."""
@@ -169,6 +176,8 @@ def test_a_dask_cluster_makes_the_same_artifacts(finished, tmp_path):
         for stage in ("compute-values", "generate"):
             reachnav(ws, stage, "--scheduler", cluster.scheduler_address)
             assert array_digests(ws / stage) == array_digests(finished[0] / stage)
+            # the digests in the manifests cover content only: no timing tells the runs apart
+            assert unit_digests(ws / stage) == unit_digests(finished[0] / stage)
     assert sorted(p.name for p in (ws / "generate").iterdir() if p.is_dir()) == sorted(
         p.name for p in (finished[0] / "generate").iterdir() if p.is_dir())  # same keys
 

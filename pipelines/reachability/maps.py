@@ -63,7 +63,7 @@ def write_value_map(path: Path, vf, kind: str, building: str, variant: str) -> N
         "axes": list(AXES), "axis_units": list(AXIS_UNITS),
         "origin": [float(a) for a in vf.grid.lo], "spacing": [float(h) for h in vf.grid.spacing],
         "upper": [float(b) for b in vf.grid.hi], "shape": list(shape), "phi_periodic": True,
-        "cap": cap, "unreachable_value": cap, "solver": plain_stats(vf.stats),
+        "cap": cap, "unreachable_value": cap, "solver": plain_stats(vf.stats, timings=False),
         "format": FORMAT, "format_version": FORMAT_VERSION,
     })
     long_name, meaning = _VALUE_ATTRS.get(kind, ("time", "the target set is not reached"))
@@ -97,8 +97,12 @@ def read_value_map(path: Path):
                          dict(a.get("solver", {})))
 
 
-def plain_stats(stats: dict) -> dict:
-    """Solver statistics as JSON-safe numbers."""
+TIMINGS = ("seconds", "nodes_per_second")  # differ between runs that agree: kept out of the map
+
+
+def plain_stats(stats: dict, timings: bool = True) -> dict:
+    """Solver statistics as JSON-safe numbers (without the wall-clock ones unless timings)."""
     return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else
                 float(v) if isinstance(v, (np.floating, float)) else
-                int(v) if isinstance(v, (np.integer, int)) else v) for k, v in stats.items()}
+                int(v) if isinstance(v, (np.integer, int)) else v)
+            for k, v in stats.items() if timings or k not in TIMINGS}

@@ -12,7 +12,7 @@ import numpy as np
 import trimesh
 
 from pipelines.config import check_name
-from pipelines.world.mesh import load_mesh_building
+from pipelines.world.mesh import default_up_axis, load_mesh_building
 from pipelines.world.occupancy import MapError, OccupancyMap
 from pipelines.world.procedural import ProceduralSpec, procedural_map
 from pipelines.world.rosmap import load_rosmap, read_metadata
@@ -95,6 +95,8 @@ def building_fingerprint(entry: dict, base_dir) -> str:
     described = dict(entry)
     if kind == "procedural":
         described["procedural"] = dataclasses.asdict(procedural_spec(entry))
+    if kind == "mesh":  # what an entry without up_axis means follows the loader
+        described.setdefault("up_axis", default_up_axis(entry["mesh"]))
     digest.update(json.dumps(described, sort_keys=True, default=str).encode())
     if kind != "procedural":
         for path in _referenced_files(kind, _path(entry[kind], base_dir, entry)):

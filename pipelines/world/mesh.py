@@ -15,27 +15,37 @@ from pipelines.world.occupancy import MapError, OccupancyMap
 PAD = 2  # cells of unknown space around the mesh's extent
 SOLID_HOLE_M2 = 1.0  # enclosed pockets up to this area are the insides of solid objects
 UP_AXES = ("z", "y")
+Y_UP_SUFFIXES = (".glb", ".gltf")  # glTF defines +y as up; OBJ and PLY files are read z-up
 
 
-def load_mesh_building(path, resolution: float = 0.05, band=(0.10, 1.10), up_axis: str = "z",
+def default_up_axis(path) -> str:
+    """The up axis a mesh file has unless its entry says otherwise: y for glTF, else z."""
+    return "y" if Path(path).suffix.lower() in Y_UP_SUFFIXES else "z"
+
+
+def load_mesh_building(path, resolution: float = 0.05, band=(0.10, 1.10), up_axis: str | None = None,
                        floor_z: float | None = None, robot_radius: float = ROBOT_RADIUS,
                        name: str | None = None) -> tuple[OccupancyMap, trimesh.Scene]:
     """Occupancy of a mesh building and the scene moved to z-up with the floor at z = 0.
 
+    `up_axis` defaults to the format's (default_up_axis); a default that makes the building
+    taller than its footprint is wide reads as a side view and is an error naming up_axis.
     The floor is the mesh's lowest point unless `floor_z` (z-up frame) is given. Cells touched by
     surfaces between floor + band[0] and floor + band[1] are occupied; cells outside the footprint
     (everything the mesh covers seen from above, holes filled) are unknown.
     """
     path = Path(path)
     scene = _load_scene(path)
+    given, up_axis = up_axis is not None, up_axis or default_up_axis(path)
     if up_axis not in UP_AXES:
         raise MapError(f"{path}: up_axis must be one of {UP_AXES}, got {up_axis!r}")
     if not band[0] < band[1]:
         raise MapError(f"{path}: height band {band} must be (low, high) with low < high")
-    triangles = _triangles(scene, path)
     if up_axis == "y":
         scene.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-        triangles = _triangles(scene, path)
+    triangles = _triangles(scene, path)
+    if not given:
+        _check_not_a_side_view(triangles, path, up_axis)
     floor = float(triangles[..., 2].min()) if floor_z is None else float(floor_z)
     scene.apply_translation([0.0, 0.0, -floor])
     triangles[..., 2] -= floor
@@ -49,6 +59,17 @@ def load_mesh_building(path, resolution: float = 0.05, band=(0.10, 1.10), up_axi
     except MapError as err:
         raise MapError(f"{path}: {err}") from None
     return omap, scene
+
+
+def _check_not_a_side_view(triangles: np.ndarray, path: Path, up_axis: str) -> None:
+    """MapError when the height exceeds the footprint's shorter side: the up axis is wrong."""
+    size = np.ptp(triangles.reshape(-1, 3), axis=0)
+    if size[2] > min(size[0], size[1]):
+        other = "z" if up_axis == "y" else "y"
+        raise MapError(
+            f"{path}: read {up_axis}-up (the default for {path.suffix} files) the mesh is "
+            f"{size[2]:.2f} m tall on a {size[0]:.2f} x {size[1]:.2f} m footprint, a side view; "
+            f"set up_axis: {other} in its building entry (or up_axis: {up_axis} to keep it)")
 
 
 def _load_scene(path: Path) -> trimesh.Scene:

@@ -33,7 +33,9 @@ def box_mesh(tmp_path):
         wall.apply_translation(np.add(centre, (0.012, 0.012, 0)))
     path = tmp_path / "meshes" / "box_room.glb"
     path.parent.mkdir()
-    trimesh.util.concatenate(walls).export(path)
+    room = trimesh.util.concatenate(walls)
+    room.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    room.export(path)  # y-up, as glTF defines
     return path
 
 

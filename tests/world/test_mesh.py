@@ -36,18 +36,27 @@ def two_rooms() -> trimesh.Trimesh:
     return trimesh.util.concatenate(parts)
 
 
+def y_up(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The mesh with +y up (x stays, z becomes -y), as glTF files store it."""
+    out = mesh.copy()
+    out.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    return out
+
+
 @pytest.fixture(scope="module")
 def room_files(tmp_path_factory):
     folder = tmp_path_factory.mktemp("meshes")
     mesh = two_rooms()
     paths = {}
-    for ext in ("obj", "ply", "glb"):
+    for ext in ("obj", "ply"):
         paths[ext] = folder / f"rooms.{ext}"
         mesh.export(paths[ext])
-    y_up = mesh.copy()
-    y_up.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
-    paths["y_up"] = folder / "rooms_y_up.glb"
-    y_up.export(paths["y_up"])
+    paths["z_up_glb"] = folder / "rooms_z_up.glb"  # not glTF's convention: needs up_axis: z
+    mesh.export(paths["z_up_glb"])
+    paths["glb"] = folder / "rooms.glb"  # y-up, as glTF defines
+    y_up(mesh).export(paths["glb"])
+    paths["y_up_obj"] = folder / "rooms_y_up.obj"
+    y_up(mesh).export(paths["y_up_obj"])
     raised = mesh.copy()
     raised.apply_translation([0, 0, 3.0])
     paths["raised"] = folder / "raised.ply"
@@ -97,14 +106,21 @@ def test_outside_the_footprint_is_unknown(rooms):
     assert not (omap.unknown & omap.occupied).any()
 
 
-@pytest.mark.parametrize("kind", ["obj", "glb", "y_up", "raised"])
-def test_formats_axes_and_floor_give_the_same_map(room_files, rooms, kind):
-    omap, scene = load_mesh_building(room_files[kind], up_axis="y" if kind == "y_up" else "z")
+@pytest.mark.parametrize("kind, up_axis", [("obj", None), ("glb", None), ("y_up_obj", "y"),
+                                           ("z_up_glb", "z"), ("raised", None)])
+def test_formats_axes_and_floor_give_the_same_map(room_files, rooms, kind, up_axis):
+    omap, scene = load_mesh_building(room_files[kind], up_axis=up_axis)
     assert np.array_equal(omap.occupied, rooms[0].occupied)
     assert np.array_equal(omap.unknown, rooms[0].unknown)
     assert np.allclose(omap.origin, rooms[0].origin)
     assert np.allclose(scene.bounds[:, 2], [0.0, 2.52])  # z up, floor at 0
     assert np.allclose(scene.bounds[:, :2], [[O, O], [6 + O, 4 + O]])
+
+
+@pytest.mark.parametrize("kind, read_as, fix", [("z_up_glb", "y", "z"), ("y_up_obj", "z", "y")])
+def test_a_mesh_read_on_its_side_names_up_axis(room_files, kind, read_as, fix):
+    with pytest.raises(MapError, match=rf"read {read_as}-up .* a side view; set up_axis: {fix}"):
+        load_mesh_building(room_files[kind])
 
 
 def test_given_floor_and_band(room_files):
