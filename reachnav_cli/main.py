@@ -193,6 +193,32 @@ def verify(session):
 
 
 @cli.command()
+@click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False, exists=True),
+              default=None, help="A metrics.json to show (default: this config's evaluation).")
+@click.pass_obj
+def report(session, metrics_path):
+    """Print the paper-versus-ours tables of a finished evaluation (read only)."""
+    import json
+
+    from pipelines.errors import ReachnavError
+    from pipelines.evaluation.report import summary
+    from pipelines.stages.common import plan_for, require
+    from pipelines.store import METRICS
+
+    try:
+        if metrics_path is None:
+            art = plan_for(session).evaluate
+            require(art, "the evaluation", "reachnav evaluate")
+            metrics_path = art.path / METRICS
+        text = summary(json.loads(Path(metrics_path).read_text()))
+    except ReachnavError as err:
+        _fail(str(err))
+    except (ValueError, KeyError) as err:
+        _fail(f"{metrics_path}: not a reachnav metrics document ({err})")
+    click.echo(text)
+
+
+@cli.command()
 @click.argument("model", type=click.Path(dir_okay=False, exists=True))
 @click.argument("out", type=click.Path(dir_okay=False))
 def export(model, out):

@@ -81,14 +81,25 @@ def test_all_stages_produce_their_artifacts(finished):
     assert "report:" in outputs["evaluate"]
 
 
-def test_a_second_run_skips_every_stage(finished):
+def snapshot(root: Path) -> dict:
+    """Every file under root (locks aside) with its modification time and size."""
+    return {str(p.relative_to(root)): (p.stat().st_mtime_ns, p.stat().st_size)
+            for p in root.rglob("*") if p.is_file() and ".locks" not in p.parts}
+
+
+def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
     ws, _ = finished
+    before = snapshot(ws)
     start = time.perf_counter()
     out = reachnav(ws, "--workers", "1", "run").stdout
     assert out.count("done already") == 8  # values, two datasets, four models, evaluation
     assert time.perf_counter() - start < 60
     status = reachnav(ws, "status").stdout
     assert "missing" not in status and "partial" not in status and status.count("done") == 8
+    table = reachnav(ws, "report").stdout
+    assert "WayPtNav-ReachabilityCost | ours |" in table and "| paper |" in table
+    assert "McNemar" in table and "hard" in table
+    assert snapshot(ws) == before  # run, status and report only read
 
 
 def kill_when(workspace, stage, ready, sig):

@@ -181,6 +181,18 @@ def _pictures(pictures: Mapping[str, os.PathLike] | Sequence[os.PathLike]) -> di
     return out
 
 
+def summary(doc: Mapping) -> str:
+    """The report's tables, without pictures, for a terminal (`reachnav report`)."""
+    check_document(doc)
+    meta = doc.get("meta", {})
+    parts = [f"{meta.get('tasks', '?')} held-out tasks at {meta.get('replan_hz', '?')} Hz",
+             "", comparison_table(doc), "", paired_table(doc), "", difficulty_table(doc)]
+    if doc.get("training_tasks"):
+        parts += ["", f"on {doc['training_tasks']['meta']['tasks']} training tasks:",
+                  training_table(doc["training_tasks"])]
+    return "\n".join(parts)
+
+
 def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
     """Write out_dir/report.md: meta, tables and pictures (relative links); return its path."""
     check_document(doc)

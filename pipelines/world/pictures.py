@@ -76,6 +76,18 @@ def _open_distance(map: OccupancyMap, xy: np.ndarray, headings: np.ndarray) -> n
     return blocked_at * map.resolution
 
 
+LEGEND = {"free": FREE_RGB, "obstacle": OBSTACLE_RGB,
+          "too close for the robot's centre": DILATION_RGB, "unknown": UNKNOWN_RGB}
+
+
+def _legend_patches(map: OccupancyMap) -> list:
+    """A legend entry per colour of occupancy_picture (unknown only where the map has it)."""
+    from matplotlib.patches import Patch
+
+    shown = [k for k in LEGEND if k != "unknown" or (map.unknown is not None and map.unknown.any())]
+    return [Patch(facecolor=np.array(LEGEND[k]) / 255, edgecolor="0.5", label=k) for k in shown]
+
+
 def building_overview(building_map: OccupancyMap, renderer, poses: np.ndarray, out_png) -> Path:
     """One PNG: the occupancy map with the poses drawn as arrows above the camera views from them."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -94,6 +106,8 @@ def building_overview(building_map: OccupancyMap, renderer, poses: np.ndarray, o
                      arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2})
         top.text(x, y, str(k), color="tab:red", fontsize=10, ha="right", va="top")
     top.set(title=building_map.name, xlabel="x (m)", ylabel="y (m)")
+    top.legend(handles=_legend_patches(building_map), loc="upper left", bbox_to_anchor=(1.01, 1.0),
+               fontsize=8, frameon=False)
     bottom.imshow(strip)
     bottom.set_axis_off()
     bottom.set_title("camera views " + "  ".join(str(k) for k in range(len(poses))))

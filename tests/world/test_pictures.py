@@ -88,3 +88,14 @@ def test_building_overview_writes_a_png(tmp_path, renderer):
     out = building_overview(m, renderer, default_poses(m, 3, seed=0), tmp_path / "overview.png")
     with Image.open(out) as image:
         assert image.format == "PNG" and image.size[0] > 300
+
+
+def test_the_overview_legend_names_every_colour_the_map_shows():
+    from pipelines.world.pictures import LEGEND, _legend_patches
+
+    m = room()
+    labels = [p.get_label() for p in _legend_patches(m)]
+    assert labels == [k for k in LEGEND if k != "unknown" or m.unknown.any()]
+    for patch in _legend_patches(m):
+        colour = tuple(round(255 * c) for c in patch.get_facecolor()[:3])
+        assert colour == LEGEND[patch.get_label()]
