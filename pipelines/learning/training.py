@@ -90,6 +90,14 @@ def _setup_dist(device: str) -> _Dist:
     )
 
 
+def local_batch(batch_size: int, world: int) -> int:
+    """Each process's share of the global batch, so that N processes train the model one does."""
+    if batch_size % world:
+        raise ValueError(f"batch size {batch_size} is the global batch: it must divide evenly "
+                         f"among the {world} processes")
+    return batch_size // world
+
+
 def _device(spec: TrainSpec, local_rank: int) -> str:
     """Resolve 'auto' to cuda:LOCAL_RANK when a GPU is present, else cpu."""
     if spec.device == "auto":
@@ -373,9 +381,8 @@ def _train(
     _check_stats(stats, spec.head)
     horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
     config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
-    spe = (
-        len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // spec.batch_size
-    )  # steps/epoch
+    per_rank = local_batch(spec.batch_size, d.world)
+    spe = len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // per_rank  # steps/epoch
     if spe == 0:
         raise DatasetError(
             f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}"
@@ -412,10 +419,10 @@ def _train(
             train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True
         )
         sampler.set_epoch(epoch)
-        skip = (step - epoch * spe) * spec.batch_size
+        skip = (step - epoch * spe) * per_rank
         loader = _loader(
             train_ds,
-            spec.batch_size,
+            per_rank,
             _Skip(sampler, skip),
             0 if train_ds.in_memory else spec.num_workers,
             spec.seed + epoch,
@@ -436,11 +443,11 @@ def _train(
             t2 = time.perf_counter()
             timing["wait"] += t1 - t0
             timing["compute"] += t2 - t1
-            timing["samples"] += spec.batch_size * d.world
+            timing["samples"] += spec.batch_size
             bar.update(1)
             bar.set_postfix(
                 loss=f"{value:.4f}",
-                sps=f"{spec.batch_size * d.world / (t2 - t0):.0f}",
+                sps=f"{spec.batch_size / (t2 - t0):.0f}",
                 wait=f"{t1 - t0:.3f}s",
             )
             t0 = t2

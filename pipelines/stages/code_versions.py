@@ -26,7 +26,7 @@ STAGE_CODE = {
 REVIEWED = {
     "compute-values": (4, "aa56079e924b"),
     "generate": (2, "4f162b6d935e"),
-    "train": (1, "97fdcddd4c29"),
+    "train": (1, "4fcb98bdedb8"),
     "evaluate": (3, "0b34ce2ee3ef"),
 }
 

@@ -6,7 +6,7 @@ import contextlib
 import os
 import time
 
-from pipelines.config import Config
+from pipelines.config import Config, ConfigError
 from pipelines.stages import common
 from pipelines.stages.units import damaged_units
 from pipelines.store import Artifact, StoreError
@@ -40,6 +40,10 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
         raise StoreError(f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
                          "see its episodes.jsonl")
     split = _split(cfg, manifest, shards)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if cfg.train.batch_size % world:
+        raise ConfigError(f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
+                          f"batch: it must divide evenly among the {world} torchrun processes")
     start = time.perf_counter()
     leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
     with art.lock() if leader else contextlib.nullcontext():

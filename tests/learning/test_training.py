@@ -154,7 +154,7 @@ def _ddp_worker(rank, world, port, paths, stats, out_dir, result_dir):
         LOCAL_RANK=str(rank),
     )
     torch.set_num_threads(1)
-    spec = TrainSpec(max_steps=3, device="cpu", **{**FAST, "batch_size": 8})
+    spec = TrainSpec(epochs=1, device="cpu", **{**FAST, "batch_size": 8})
     summary = train(spec, paths, paths, stats, out_dir, progress=False)
     with open(os.path.join(result_dir, f"rank{rank}.json"), "w") as fh:
         json.dump({"summary": summary}, fh)
@@ -177,7 +177,11 @@ def test_ddp_two_cpu_processes(shards, tmp_path, monkeypatch):
     )
     r0 = json.loads((tmp_path / "rank0.json").read_text())["summary"]
     r1 = json.loads((tmp_path / "rank1.json").read_text())["summary"]
-    assert r0["world_size"] == r1["world_size"] == 2 and r0["steps"] == r1["steps"] == 3
+    # batch_size is the global batch: two processes take the steps one process takes
+    one = train(TrainSpec(epochs=1, device="cpu", **{**FAST, "batch_size": 8}), paths, paths,
+                stats, tmp_path / "one", progress=False)
+    assert r0["world_size"] == r1["world_size"] == 2
+    assert r0["steps"] == r1["steps"] == one["steps"] == 200 // 8
     assert r0["final_val_loss"] == pytest.approx(r1["final_val_loss"])  # all-reduced validation
     assert (tmp_path / "run" / "model.pt").exists() and (
         tmp_path / "run" / "metrics.jsonl"
