@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import sys
@@ -40,37 +41,82 @@ def _fail(message: str, code: int = 2):
     sys.exit(code)
 
 
+DEFAULT_WORKERS = min(2, os.cpu_count() or 1)
+
+
+def _global_options(top: bool) -> list:
+    """The options every command takes, before its name (top) or after it (defaults unset)."""
+    after = "" if top else " (also before the command)"
+    return [
+        click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+                     help="YAML config (default: configs/default.yaml, the paper's parameters)."
+                     + after),
+        click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+                     help="Override one config value, e.g. --set train.epochs=3 (repeatable)."),
+        click.option("--workspace", type=click.Path(file_okay=False),
+                     default="workspace" if top else None, show_default=top,
+                     help="Where artifacts live." + after),
+        click.option("--workers", type=int, default=DEFAULT_WORKERS if top else None,
+                     show_default=top, help="Local worker processes." + after),
+        click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True),
+                     default=None, help="JSON task list [{building, start: [x, y, phi], goal: "
+                     "[x, y]}] instead of sampling (the same as --set tasks.file=FILE)." + after),
+        click.option("--quiet", is_flag=True, help="No progress bars." + after),
+    ]
+
+
+GLOBAL_NAMES = ("config_path", "overrides", "workspace", "workers", "tasks_file", "quiet")
+
+
+def _with_options(options: list):
+    """Apply click option decorators in the order they are listed."""
+    def apply(f):
+        for option in reversed(options):
+            f = option(f)
+        return f
+    return apply
+
+
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
-              help="YAML config (default: configs/default.yaml, the paper's parameters).")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-              help="Override one config value, e.g. --set train.epochs=3 (repeatable).")
-@click.option("--workspace", type=click.Path(file_okay=False), default="workspace",
-              show_default=True, help="Where artifacts live.")
-@click.option("--workers", type=int, default=min(2, os.cpu_count() or 1), show_default=True,
-              help="Local worker processes.")
-@click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True), default=None,
-              help="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead of "
-                   "sampling (the same as --set tasks.file=FILE).")
-@click.option("--quiet", is_flag=True, help="No progress bars.")
+@_with_options(_global_options(top=True))
 @click.version_option(package_name="reachnav", prog_name="reachnav")
 @click.pass_context
-def cli(ctx, config_path, overrides, workspace, workers, tasks_file, quiet):
+def cli(ctx, **options):
     """reachnav: visual navigation supervision from Hamilton-Jacobi reachability.
 
     Stages, each resumable and cached by a content hash of its config:
     compute-values -> generate -> train -> evaluate (or `run` for all four).
+    The options below may also follow the command's name.
     """
+    signal.signal(signal.SIGTERM, _terminate)
+    ctx.obj = options
+
+
+def session_command(f):
+    """A command that takes the global options after its name too and gets the Session."""
+    @functools.wraps(f)
+    def command(*args, **kwargs):
+        given = {k: kwargs.pop(k) for k in GLOBAL_NAMES}
+        return f(_session(click.get_current_context().obj, given), *args, **kwargs)
+
+    return _with_options(_global_options(top=False))(command)
+
+
+def _session(before: dict, after: dict) -> Session:
+    """The Session from the options before the command, overridden by those after it."""
     from pipelines.config import ConfigError, load_config
 
-    signal.signal(signal.SIGTERM, _terminate)
+    merged = {k: before[k] if after[k] is None else after[k] for k in GLOBAL_NAMES}
+    overrides = tuple(before["overrides"]) + tuple(after["overrides"])
+    tasks_file = merged["tasks_file"]
     if tasks_file:
         overrides += (f"tasks.file={Path(tasks_file).resolve()}",)
     try:
-        config = load_config(config_path, list(overrides))
+        config = load_config(merged["config_path"], list(overrides))
     except ConfigError as err:
         _fail(str(err))
-    ctx.obj = Session(config, Path(workspace), max(1, workers), quiet)
+    return Session(config, Path(merged["workspace"]), max(1, merged["workers"]),
+                   bool(before["quiet"] or after["quiet"]))
 
 
 def _stage(name: str, session: Session, force: bool, scheduler: str | None = None, **options):
@@ -107,7 +153,7 @@ SCHEDULER = click.option("--scheduler", default=None, metavar="ADDRESS",
 @cli.command("compute-values")
 @FORCE
 @SCHEDULER
-@click.pass_obj
+@session_command
 def compute_values(session, force, scheduler):
     """Solve the TTC map of each building and a TTR map per navigation task."""
     _stage("compute-values", session, force, scheduler)
@@ -116,7 +162,7 @@ def compute_values(session, force, scheduler):
 @cli.command()
 @FORCE
 @SCHEDULER
-@click.pass_obj
+@session_command
 def generate(session, force, scheduler):
     """Roll the MPC experts out into sharded zarr datasets of camera images and waypoints."""
     _stage("generate", session, force, scheduler)
@@ -124,7 +170,7 @@ def generate(session, force, scheduler):
 
 @cli.command()
 @FORCE
-@click.pass_obj
+@session_command
 def train(session, force):
     """Train the WayPtNav and end-to-end networks on the generated datasets."""
     _stage("train", session, force)
@@ -134,7 +180,7 @@ def train(session, force):
 @FORCE
 @SCHEDULER
 @click.option("--replot", is_flag=True, help="Redraw plots and report from metrics.json only.")
-@click.pass_obj
+@session_command
 def evaluate(session, force, scheduler, replot):
     """Closed-loop navigation of every agent in the held-out buildings: table, plots, report."""
     _stage("evaluate", session, force, scheduler, replot=replot)
@@ -143,8 +189,8 @@ def evaluate(session, force, scheduler, replot):
 @cli.command()
 @FORCE
 @SCHEDULER
-@click.pass_context
-def run(ctx, force, scheduler):
+@session_command
+def run(session, force, scheduler):
     """All four stages in order; finished ones are skipped in seconds. Ends with each stage's time."""
     import time
 
@@ -152,14 +198,14 @@ def run(ctx, force, scheduler):
     for name in ("compute-values", "generate", "train", "evaluate"):
         opts = {"scheduler": scheduler} if name != "train" else {}
         start = time.perf_counter()
-        _stage(name, ctx.obj, force, **opts)
+        _stage(name, session, force, **opts)
         times[name] = time.perf_counter() - start
     click.echo("wall time: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())
                + f"; total {sum(times.values()) / 60:.1f} min")
 
 
 @cli.command()
-@click.pass_obj
+@session_command
 def status(session):
     """Each stage's artifact key and whether it is done, partial, stale or missing."""
     from pipelines.errors import ReachnavError
@@ -179,14 +225,14 @@ def status(session):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Folder for the pictures (default: <workspace>/buildings).")
 @click.option("--views", type=int, default=4, show_default=True, help="Camera views per building.")
-@click.pass_obj
+@session_command
 def buildings(session, out, views):
     """Draw each configured building: its occupancy and a strip of camera views."""
     _stage("buildings", session, False, out=out, views=views)
 
 
 @cli.command()
-@click.pass_obj
+@session_command
 def verify(session):
     """Check every finished artifact against the digests in its manifest."""
     _stage("verify", session, False)
@@ -195,7 +241,7 @@ def verify(session):
 @cli.command()
 @click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False, exists=True),
               default=None, help="A metrics.json to show (default: this config's evaluation).")
-@click.pass_obj
+@session_command
 def report(session, metrics_path):
     """Print the paper-versus-ours tables of a finished evaluation (read only)."""
     import json

@@ -1,4 +1,5 @@
-"""The CLI's one-line error is for the user's mistakes only; a bug keeps its traceback."""
+"""The CLI: global options on either side of the command; one-line errors for the user's mistakes
+only, a bug keeps its traceback."""
 
 import errno
 
@@ -44,3 +45,15 @@ def test_a_bug_is_not_dressed_as_a_user_error(tmp_path, monkeypatch, bug):
     result = _invoke(tmp_path, monkeypatch, bug)
     assert result.exception is bug  # raised on to the interpreter: its traceback shows
     assert "reachnav: error" not in result.output
+
+
+def test_global_options_work_after_the_command_too(tmp_path):
+    opts = ["--config", "tests/data/tiny.yaml", "--workspace", str(tmp_path), "--set",
+            "train.epochs=3"]
+    before = CliRunner().invoke(cli, opts + ["status"])
+    after = CliRunner().invoke(cli, ["status"] + opts)
+    split = CliRunner().invoke(cli, opts[:4] + ["status"] + opts[4:])
+    assert before.exit_code == after.exit_code == split.exit_code == 0
+    assert before.output == after.output == split.output and "missing" in before.output
+    other = CliRunner().invoke(cli, opts + ["status", "--set", "train.epochs=4"])
+    assert other.output != before.output  # the later --set wins
