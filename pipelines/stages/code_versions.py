@@ -25,9 +25,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "aa56079e924b"),
-    "generate": (2, "4f162b6d935e"),
+    "generate": (3, "bbe57d4b9423"),
     "train": (1, "4fcb98bdedb8"),
-    "evaluate": (3, "0b34ce2ee3ef"),
+    "evaluate": (4, "2229f4e84b82"),
 }
 
 

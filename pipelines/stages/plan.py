@@ -10,8 +10,9 @@ from pipelines.store import Artifact, Store
 # Format versions, part of every key: bump a stage's when its output changes for the same config
 # (tests/test_code_versions.py fails when a stage's code changes until its version is reviewed)
 # (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
-# generate 2: shards with dimension names; evaluate 2: every test task, metrics v2).
-VERSIONS = {"compute-values": 4, "generate": 2, "train": 1, "evaluate": 3}
+# generate 3: scenes drawn as one mesh (bit-identical frames); evaluate 4: the same frames,
+# units of ten tasks).
+VERSIONS = {"compute-values": 4, "generate": 3, "train": 1, "evaluate": 4}
 
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}

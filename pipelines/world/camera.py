@@ -60,10 +60,10 @@ def shade(geometry: trimesh.Trimesh, rotation: np.ndarray | None = None) -> trim
     return out
 
 
-def pyrender_mesh(geometry: trimesh.Trimesh, transform: np.ndarray, lit: bool = True) -> pyrender.Mesh:
+def pyrender_mesh(geometry: trimesh.Trimesh, lit: bool = True) -> pyrender.Mesh:
     """A flat-faced pyrender mesh with the trimesh colours, shaded by the sun if `lit`, opaque."""
     if lit and geometry.visual.kind in ("face", "vertex"):
-        geometry = shade(geometry, transform[:3, :3])
+        geometry = shade(geometry)
     mesh = pyrender.Mesh.from_trimesh(geometry, smooth=False)
     for primitive in mesh.primitives:
         primitive.material.alphaMode = "OPAQUE"
@@ -71,13 +71,22 @@ def pyrender_mesh(geometry: trimesh.Trimesh, transform: np.ndarray, lit: bool = 
 
 
 def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
-    """The trimesh scene's geometries at their graph transforms."""
+    """The trimesh scene's geometries in the world frame, merged into one mesh where all are
+    coloured alike (not textured): one draw call, so where surfaces meet the same one wins in every
+    process, and frames are bit-identical (pyrender draws separate meshes in set order)."""
     out = pyrender.Scene(ambient_light=np.ones(3), bg_color=np.array(BACKGROUND))
+    parts = []
     for node in scene.graph.nodes_geometry:
         transform, geom_name = scene.graph[node]
         geometry = scene.geometry[geom_name]
         if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
-            out.add(pyrender_mesh(geometry, transform, lit), pose=transform)
+            part = geometry.copy()
+            part.apply_transform(transform)
+            parts.append(part)
+    if len({p.visual.kind for p in parts}) == 1 and parts[0].visual.kind in ("face", "vertex"):
+        parts = [trimesh.util.concatenate(parts)]
+    for part in parts:
+        out.add(pyrender_mesh(part, lit))
     return out
 
 

@@ -192,3 +192,24 @@ def test_shading_keeps_every_wall_brighter_than_every_floor(room):
         raw = scene.geometry["walls"].visual.face_colors[:, :3].astype(float)
         ratio = wall / raw.max(axis=1)
         assert np.all(ratio[normals[:, 2] > 0.9] > ratio[np.abs(normals[:, 2]) < 0.1].max())  # tops brightest
+
+
+def test_a_rebuilt_renderer_gives_bit_identical_frames():
+    # an office plan with doors and furniture: where surfaces meet, separate meshes drawn in
+    # pyrender's set order made about one frame in ten differ in edge pixels after a rebuild
+    from pipelines.world.procedural import ProceduralSpec, procedural_map
+
+    spec = ProceduralSpec(seed=2, width_m=12, height_m=10, door_width_m=(0.8, 1.4),
+                          min_room_m=3.5, max_room_m=7.0, clutter_density=0.05)
+    omap, rooms = procedural_map(spec)
+    scene = extrude(omap, rooms, seed=0)
+    rng = np.random.default_rng(0)
+    free = np.argwhere(omap.free)[rng.integers(int(omap.free.sum()), size=60)]
+    xs, ys = omap.cell_centers()
+    poses = np.column_stack([xs[free[:, 1]], ys[free[:, 0]], rng.uniform(-np.pi, np.pi, 60)])
+    frames = []
+    for _ in range(2):
+        renderer = Renderer(scene, CameraSpec(width=224, height=224))
+        frames.append(np.stack([renderer.render(*p) for p in poses]))
+        renderer.close()
+    assert np.array_equal(frames[0], frames[1])
