@@ -23,12 +23,14 @@ buildings:
     - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
 # 8 goals per training building with 6 starts each: one TTR map serves six episodes
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
-# coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, TTC at 0.05 m, 2 m margin):
-# 0.15 m/s speed steps (0 and 0.6 are nodes), 16 headings, TTC at 0.1 m, 1 m margin
-values: {xy_spacing: 0.1, ttc_spacing: 0.1, v_cells: 7, v_lo: -0.15, v_hi: 0.75, phi_cells: 16, window_margin: 1.0}
+# coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
+# steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
+# kept at 0.05 m for the cost (resampled to 0.1 m it closes doors of 0.6-0.75 m to the expert)
+values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_lo: -0.15, v_hi: 0.75,
+         phi_cells: 16, window_margin: 1.0}
 # the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples
 generate: {experts: [reachability, reachability-nodstb], replan_s: 0.5, episodes_per_shard: 12}
-train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 8, batch_size: 48, lr: 5.0e-4}
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-reachability-nodstb, expert-reachability,
            expert-heuristic]

@@ -153,6 +153,9 @@ class ValuesConfig:
 
     xy_spacing: float = _f(0.1, 0.01, 1.0, "TTR grid spacing in x and y, and TTC's as stored (m)")
     ttc_spacing: float = _f(0.05, 0.01, 1.0, "TTC is solved at this spacing (a divisor of xy_spacing)")
+    ttc_resample: bool = _f(True, doc="store TTC resampled to xy_spacing, as the paper's code did; "
+                            "false keeps the solve's spacing, so the cost's lookups do not smear "
+                            "walls by a TTR cell and doors a few cells wide stay open")
     v_cells: int = _f(9, 3, 64, "speed nodes over [v_lo, v_hi]")
     v_lo: float = _f(-0.1, -1.0, 0.0)
     v_hi: float = _f(0.7, 0.1, 10.0)

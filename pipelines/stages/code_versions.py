@@ -24,7 +24,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (4, "aa56079e924b"),
+    "compute-values": (4, "d8bfef5d8ee6"),
     "generate": (3, "bbe57d4b9423"),
     "train": (1, "4fcb98bdedb8"),
     "evaluate": (4, "2229f4e84b82"),

@@ -202,12 +202,13 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     dist = common.Disturbance.none() if variant == "nodstb" else common.Disturbance(
         rcfg.disturbance_xy, rcfg.disturbance_phi)
     grid = value_grid(building.map, vcfg, None if task is None else task)
-    if task is None:  # solved finer, stored on the TTR lattice (as the paper's code did)
+    if task is None:  # solved finer, stored on the TTR lattice as the paper's code did (or not)
         factor = ttc_factor(vcfg)
         fine = value_grid(building.map, dataclasses.replace(vcfg, xy_spacing=vcfg.ttc_spacing), None)
         free, clearance = _obstacles(building.map, fine)
         vf = solve_ttc(fine, free, limits, dist, vcfg.cap, clearance=clearance)
-        vf = subsample(vf, factor, grid)
+        if vcfg.ttc_resample:
+            vf = subsample(vf, factor, grid)
     else:
         free, clearance = _obstacles(building.map, grid)
         vf = solve_ttr(grid, free, task["goal"], vcfg.goal_radius, limits, dist, vcfg.cap,
