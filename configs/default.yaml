@@ -1,4 +1,4 @@
-# The paper's parameters (shared/REFERENCE.md). Every key is checked; see `reachnav --help`.
+# The paper's parameters (docs/paper.md). Every key is checked; see `reachnav --help`.
 robot:
   v_max: 0.6            # m/s
   w_max: 1.1            # rad/s

@@ -133,7 +133,7 @@ class BuildingsConfig:
 
 @dataclass(frozen=True)
 class TasksConfig:
-    """Navigation tasks sampled per building (REFERENCE.md rules)."""
+    """Navigation tasks sampled per building (docs/paper.md rules)."""
 
     train_per_building: int = _f(50, 1, 100000)
     test_per_building: int = _f(200, 1, 100000)

@@ -24,7 +24,10 @@ UNITS = "units"
 TASKS = "tasks.json"
 EPISODES = "episodes.jsonl"
 METRICS = "metrics.json"
-PICTURES = "pictures"
+VALUES = "values.zarr"  # a value map in a compute-values unit
+MODEL_FILE = "model.pt"  # a trained network: weights and statistics, read with weights_only=True
+TRAIN_METRICS = "metrics.jsonl"  # one line per training epoch
+LOSS_PLOT = "loss_curve.png"
 STAGES = ("compute-values", "generate", "train", "evaluate")
 
 

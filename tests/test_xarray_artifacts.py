@@ -9,8 +9,7 @@ import zarr
 
 from pipelines.datasets import FEATURES, open_shard, write_shard
 from pipelines.reachability import StateGrid, ValueFunction
-from pipelines.reachability.maps import AXES, VALUE, coordinates
-from pipelines.stages.compute_values import read_value_map, write_value_map
+from pipelines.reachability.maps import AXES, VALUE, coordinates, read_value_map, write_value_map
 
 CAP = 100.0
 

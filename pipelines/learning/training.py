@@ -27,6 +27,7 @@ from pipelines.learning.checkpoints import (
 )
 from pipelines.learning.data import TARGET, ShardDataset
 from pipelines.learning.models import ModelConfig, NavNet
+from pipelines.store import LOSS_PLOT, MODEL_FILE, PARTIAL, TRAIN_METRICS
 
 IN_MEMORY_BYTES = 2 << 30  # datasets up to this size are read into memory once
 EXPORT_FORMAT = "reachnav.navnet"
@@ -35,7 +36,7 @@ EXPORT_VERSION = 1
 
 @dataclass(frozen=True)
 class TrainSpec:
-    """Plain training arguments (defaults from REFERENCE.md: batch 48, Adam lr 1e-4, wd 1e-6)."""
+    """Plain training arguments (defaults from docs/paper.md: batch 48, Adam lr 1e-4, wd 1e-6)."""
 
     head: str = "wayptnav"
     backbone: str = "small"
@@ -257,7 +258,7 @@ def export_model(path, model: NavNet, stats: dict, extra: dict) -> None:
         **extra,
     }
     payload = plain(payload, "model export")
-    tmp = Path(str(path) + ".tmp")
+    tmp = Path(str(path) + PARTIAL)
     torch.save(payload, tmp)
     os.replace(tmp, path)
 
@@ -494,12 +495,12 @@ def _train(
         "resumed_from": resumed_from,
         "backbone_weights": spec.backbone_weights,
         "split": split,
-        "model_path": str(out_dir / "model.pt"),
-        "metrics_path": str(out_dir / "metrics.jsonl"),
-        "plot_path": str(out_dir / "loss_curve.png"),
+        "model_path": str(out_dir / MODEL_FILE),
+        "metrics_path": str(out_dir / TRAIN_METRICS),
+        "plot_path": str(out_dir / LOSS_PLOT),
     }
     if d.rank == 0:
-        plot_loss_curve(out_dir / "metrics.jsonl", out_dir / "loss_curve.png")
+        plot_loss_curve(out_dir / TRAIN_METRICS, out_dir / LOSS_PLOT)
         extra = {
             "spec": asdict(spec),
             "split": split,
@@ -507,12 +508,12 @@ def _train(
             "train_shards": list(map(str, train_shards)),
             "val_shards": list(map(str, val_shards)),
         }
-        export_model(out_dir / "model.pt", model, stats, extra)
+        export_model(out_dir / MODEL_FILE, model, stats, extra)
     return summary
 
 
 def _write_metrics(out_dir: Path, history: list) -> None:
     """Rewrite metrics.jsonl from the history (a resumed run drops lines past its checkpoint)."""
-    tmp = out_dir / "metrics.jsonl.tmp"
+    tmp = out_dir / (TRAIN_METRICS + PARTIAL)
     tmp.write_text("".join(json.dumps(r) + "\n" for r in history))
-    os.replace(tmp, out_dir / "metrics.jsonl")
+    os.replace(tmp, out_dir / TRAIN_METRICS)

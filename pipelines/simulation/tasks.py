@@ -65,7 +65,7 @@ class Task:
 
 @dataclass(frozen=True)
 class TaskRules:
-    """Sampling rules (REFERENCE.md): clearances are signed distances to the dilated obstacles (m).
+    """Sampling rules (docs/paper.md): clearances are signed distances to the dilated obstacles (m).
 
     A goal is kept when its geodesic distance g from the start lies in [min_geodesic, max_geodesic]
     and g - |goal - start| > u with u ~ U(0, detour_max) drawn per task (the path must bend).

@@ -14,20 +14,20 @@ STAGE_CODE = {
                        "world/occupancy.py", "stages/compute_values.py"),
     "generate": ("planning", "simulation", "world/camera.py", "world/camera_model.py",
                  "world/scene.py", "interpolation.py", "dynamics.py", "datasets.py",
-                 "stages/generate.py"),
+                 "stages/common.py", "stages/generate.py"),
     "train": ("learning", "datasets.py", "stages/train.py"),
     "evaluate": ("evaluation/agents.py", "evaluation/metrics.py", "evaluation/stats.py",
                  "planning", "simulation", "world/camera.py", "world/camera_model.py",
-                 "world/scene.py", "stages/evaluate.py"),
+                 "world/scene.py", "stages/common.py", "stages/evaluate.py"),
 }
 
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (4, "d8bfef5d8ee6"),
-    "generate": (3, "bbe57d4b9423"),
-    "train": (1, "4fcb98bdedb8"),
-    "evaluate": (4, "2229f4e84b82"),
+    "compute-values": (4, "451a864f26ea"),
+    "generate": (3, "4a6b678e0652"),
+    "train": (1, "50df2940a212"),
+    "evaluate": (4, "37ce4900a991"),
 }
 
 

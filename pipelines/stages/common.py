@@ -8,9 +8,9 @@ import json
 from pathlib import Path
 
 from pipelines.config import Config, ConfigError
-from pipelines.dynamics import CarLimits, Disturbance
+from pipelines.dynamics import CarLimits
 from pipelines.stages.plan import Plan, make_plan
-from pipelines.store import Artifact, Store, StoreError
+from pipelines.store import UNITS, VALUES, Artifact, Store, StoreError, ttc_unit, ttr_unit
 from pipelines.world.camera_model import CameraSpec
 
 
@@ -77,11 +77,23 @@ def limits_of(cfg: Config) -> CarLimits:
     return CarLimits(cfg.robot.v_max, cfg.robot.w_max, cfg.robot.a_max)
 
 
-def disturbance_of(cfg: Config, variant: str = "dstb") -> Disturbance:
-    """The disturbance bounds of a value-map variant."""
-    if variant == "nodstb":
-        return Disturbance.none()
-    return Disturbance(cfg.robot.disturbance_xy, cfg.robot.disturbance_phi)
+def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
+    """The MPC expert of the given kind for one task, on the value maps of a compute-values artifact."""
+    from pipelines.planning.costs import HeuristicCost, ReachabilityCost
+    from pipelines.reachability.maps import read_value_map
+
+    if expert == "heuristic":
+        return tracker_of(cfg, HeuristicCost(building.map, task["goal"]))
+    ttr = read_value_map(values_dir / UNITS / ttr_unit(task) / VALUES)
+    ttc = read_value_map(values_dir / UNITS / ttc_unit(building.name) / VALUES)
+    return tracker_of(cfg, ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha))  # the maps' caps
+
+
+def tracker_of(cfg: Config, cost=None):
+    """The config's planner for a cost (without one, a waypoint tracker)."""
+    from pipelines.planning.factory import waypoint_tracker
+
+    return waypoint_tracker(camera_of(cfg), limits_of(cfg), cfg.generate.horizon_s, cost)
 
 
 def camera_of(cfg: Config) -> CameraSpec:

@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.config import Config, ConfigError
-from pipelines.reachability.maps import plain_stats
+from pipelines.dynamics import CarLimits, Disturbance
+from pipelines.reachability.maps import plain_stats, read_value_map, write_value_map
 from pipelines.stages import common
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import TASKS, Artifact, ttc_unit, ttr_unit, write_json_atomic
-
-VALUES = "values.zarr"
+from pipelines.store import TASKS, VALUES, Artifact, ttc_unit, ttr_unit, write_json_atomic
 
 
 def run(session, force: bool = False):
@@ -198,8 +197,8 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
 
     building = common.load_building(entry, base_dir, resolution, robot["radius"])
     rcfg, vcfg = RobotConfig(**robot), ValuesConfig(**values)
-    limits = common.CarLimits(rcfg.v_max, rcfg.w_max, rcfg.a_max)
-    dist = common.Disturbance.none() if variant == "nodstb" else common.Disturbance(
+    limits = CarLimits(rcfg.v_max, rcfg.w_max, rcfg.a_max)
+    dist = Disturbance.none() if variant == "nodstb" else Disturbance(
         rcfg.disturbance_xy, rcfg.disturbance_phi)
     grid = value_grid(building.map, vcfg, None if task is None else task)
     if task is None:  # solved finer, stored on the TTR lattice as the paper's code did (or not)
@@ -272,20 +271,6 @@ def value_grid(occ, vcfg, task: dict | None):
     lo = [x0, y0, vcfg.v_lo, -np.pi]
     hi = [x0 + (nx - 1) * h, y0 + (ny - 1) * h, vcfg.v_hi, np.pi]
     return StateGrid(lo, hi, (nx, ny, vcfg.v_cells, vcfg.phi_cells))
-
-
-def write_value_map(path: Path, vf, kind: str, building: str, variant: str) -> None:
-    """A self-describing zarr group (see pipelines.reachability.maps): value array, coordinates."""
-    from pipelines.reachability.maps import write_value_map
-
-    write_value_map(path, vf, kind, building, variant)
-
-
-def read_value_map(path: Path):
-    """A ValueFunction back from its zarr group (see pipelines.reachability.maps)."""
-    from pipelines.reachability.maps import read_value_map
-
-    return read_value_map(path)
 
 
 def value_map_path(art: Artifact, unit: str) -> Path:

@@ -12,7 +12,7 @@ from pipelines.dynamics import DT
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT, Plan
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import METRICS, Artifact, StoreError, write_json_atomic
+from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_json_atomic
 
 EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
@@ -130,7 +130,7 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
     elif kind in ("wayptnav", "e2e"):
         model = plan.train[(kind, expert)]
         common.require(model, f"the model {agent}", "reachnav train")
-        args["model"] = str(model.path / "model.pt")
+        args["model"] = str(model.path / MODEL_FILE)
     else:
         raise ConfigError(f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
                           "e2e-<expert> or expert-<expert>")
@@ -160,11 +160,9 @@ def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model,
 
 def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values_dir, steps: int):
     """The planner of an agent for one task."""
-    from pipelines.stages.generate import make_expert, waypoint_tracker
-
     kind, _, expert = agent.partition("-")
     if kind == "expert":
-        return make_expert(cfg, expert, building, task, Path(values_dir))
+        return common.make_expert(cfg, expert, building, task, Path(values_dir))
     from pipelines.evaluation.agents import ControlAgent, WaypointAgent
     from pipelines.world.camera import renderer_for
 
@@ -172,7 +170,7 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
     renderer = renderer_for(building.name, building.scene, common.camera_of(cfg))
     if kind == "e2e":
         return ControlAgent(net, renderer, steps)
-    return WaypointAgent(net, renderer, steps, waypoint_tracker(cfg))
+    return WaypointAgent(net, renderer, steps, common.tracker_of(cfg))
 
 
 _MODELS: dict = {}

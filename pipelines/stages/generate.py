@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import time
 from collections import Counter
@@ -11,12 +10,12 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.config import Config, ConfigError
-from pipelines.dynamics import DT, to_robot_frame
-from pipelines.planning.expert import Expert
+from pipelines.dynamics import to_robot_frame
+from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import EPISODES, UNITS, Artifact, StoreError, ttc_unit, ttr_unit
+from pipelines.store import EPISODES, Artifact, StoreError
 
 SHARD = "shard.zarr"
 TRAJECTORIES = "trajectories.npz"
@@ -161,55 +160,16 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
             "stats": normalization_stats(columns)}
 
 
-def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
-    """The MPC expert of the given kind for one task."""
-    from pipelines.planning.costs import HeuristicCost, ReachabilityCost
-    from pipelines.stages.compute_values import VALUES, read_value_map
-
-    if expert == "heuristic":
-        cost = HeuristicCost(building.map, task["goal"])
-    else:
-        ttr = read_value_map(values_dir / UNITS / ttr_unit(task) / VALUES)
-        ttc = read_value_map(values_dir / UNITS / ttc_unit(building.name) / VALUES)
-        cost = ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha)  # caps: the maps' own
-    return waypoint_tracker(cfg, cost)
-
-
-def waypoint_tracker(cfg: Config, cost=None):
-    """The planner's grid, splines and LQR; without a cost it only snaps and tracks waypoints."""
-    grid, library = _planner_tables(common.camera_of(cfg), common.limits_of(cfg),
-                                    cfg.generate.horizon_s)
-    return Expert(cost, limits=common.limits_of(cfg), grid=grid, horizon_s=cfg.generate.horizon_s,
-                  dt=DT, library=library)
-
-
-@functools.lru_cache(maxsize=4)
-def _planner_tables(camera, limits, horizon_s: float):
-    """The waypoint grid and its spline library, built once per process and shared by experts."""
-    from pipelines.planning.expert import DEFAULT_COST_STRIDE
-    from pipelines.planning.splines import SplineLibrary
-    from pipelines.planning.waypoints import WaypointGrid
-
-    grid = WaypointGrid.image_plane(camera)
-    n_steps = int(round(horizon_s / DT))
-    return grid, SplineLibrary(grid.points, limits, horizon_s, n_steps, DEFAULT_COST_STRIDE, 0.02)
-
-
 def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):
     """One closed-loop expert episode."""
     from pipelines.simulation.episode import run_episode
     from pipelines.simulation.tasks import Task
 
-    planner = make_expert(cfg, expert, building, task, values_dir)
+    planner = common.make_expert(cfg, expert, building, task, values_dir)
     return run_episode(planner, building.map, Task.from_dict(task),
                        replan_steps=replan_steps(cfg.generate.replan_s),
                        max_time_s=cfg.generate.episode_s, goal_radius=cfg.generate.goal_radius,
                        limits=common.limits_of(cfg), seed=seed)
-
-
-def replan_steps(period_s: float) -> int:
-    """Simulation steps between replans."""
-    return max(1, int(round(period_s / DT)))
 
 
 def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:

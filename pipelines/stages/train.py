@@ -9,9 +9,7 @@ import time
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
 from pipelines.stages.units import damaged_units
-from pipelines.store import Artifact, StoreError
-
-MODEL = "model.pt"
+from pipelines.store import MODEL_FILE, Artifact, StoreError
 
 
 def run(session, force: bool = False):
@@ -51,7 +49,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
         summary = train(_spec(cfg, head, session.workers), train_shards, val_shards,
                         manifest["normalization"], art.path, progress=session.progress, split=split)
         if leader:
-            art.write_manifest({"head": head, "expert": expert, "model": MODEL, "summary": summary,
+            art.write_manifest({"head": head, "expert": expert, "model": MODEL_FILE, "summary": summary,
                                 "split": split}, cfg.to_dict(), {"generate": data.key})
     wall = time.perf_counter() - start
     return (f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
