@@ -12,7 +12,10 @@ NO_DISTURBANCE = "WayPtNav-ReachabilityCost-NoDstb"
 E2E_REACHABILITY = "E2E-ReachabilityCost"
 E2E_HEURISTICS = "E2E-HeuristicsCost"
 
-AGENTS = (REACHABILITY, HEURISTICS, NO_DISTURBANCE, E2E_REACHABILITY, E2E_HEURISTICS)
+# reachnav's agent names -> the paper's
+NAMES = {"wayptnav-reachability": REACHABILITY, "wayptnav-heuristic": HEURISTICS,
+         "wayptnav-reachability-nodstb": NO_DISTURBANCE, "e2e-reachability": E2E_REACHABILITY,
+         "e2e-heuristic": E2E_HEURISTICS}
 
 # Table 1: 200 test tasks, replan at 4 Hz; (mean, std) over the tasks every method solved.
 TABLE1 = {

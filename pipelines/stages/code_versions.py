@@ -27,7 +27,7 @@ REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
     "generate": (3, "4a6b678e0652"),
     "train": (1, "50df2940a212"),
-    "evaluate": (4, "37ce4900a991"),
+    "evaluate": (4, "692f4e6dae2b"),
 }
 
 

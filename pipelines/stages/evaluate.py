@@ -19,14 +19,6 @@ REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
 CHUNK = 10  # tasks per unit
 
-PAPER_NAMES = {
-    "wayptnav-reachability": "WayPtNav-ReachabilityCost",
-    "wayptnav-heuristic": "WayPtNav-HeuristicsCost",
-    "wayptnav-reachability-nodstb": "WayPtNav-ReachabilityCost-NoDstb",
-    "e2e-reachability": "E2E-ReachabilityCost",
-    "e2e-heuristic": "E2E-HeuristicsCost",
-}
-
 
 def run(session, force: bool = False, replot: bool = False):
     """Evaluate every configured agent on the test tasks; yields closing lines."""
@@ -44,7 +36,9 @@ def run(session, force: bool = False, replot: bool = False):
 
 def agent_label(agent: str) -> str:
     """The paper's name of an agent where it has one."""
-    return PAPER_NAMES.get(agent, agent)
+    from pipelines.evaluation.paper import NAMES
+
+    return NAMES.get(agent, agent)
 
 
 def frequencies(cfg: Config) -> list[float]:
