@@ -14,6 +14,10 @@ from pipelines.store import Artifact, Store
 # units of ten tasks).
 VERSIONS = {"compute-values": 4, "generate": 3, "train": 1, "evaluate": 4}
 
+# Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
+# horizon and the success radius (a key without them reuses an evaluation when they change).
+EVALUATE_USES_OF_GENERATE = ("alpha", "horizon_s", "goal_radius")
+
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
 
@@ -92,6 +96,7 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
                                                VERSIONS["train"])
     upstream = {f"model:{h}-{e}": a.key for (h, e), a in train.items()}
     upstream.update({f"values:{v}": a.key for v, a in values.items()})
-    semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera")}
+    planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
+    semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera"), "planner": planner}
     evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
     return Plan(values, generate, train, evaluate)
