@@ -45,17 +45,27 @@ def main() -> None:
     renderer = Renderer(scene, spec)
     build_s = time.perf_counter() - start
     poses = default_poses(occupancy, n=50, seed=args.seed)
-    poses = poses[np.arange(args.frames) % len(poses)] + np.linspace(0, 0.3, args.frames)[:, None] * [0, 0, 1]
+    poses = poses[np.arange(args.frames) % len(poses)] + np.linspace(0, 0.3, args.frames)[
+        :, None
+    ] * [0, 0, 1]
     renderer.render(*poses[0])  # first frame uploads the meshes
     rgb_s = timed(renderer.render, poses)
     depth_s = timed(renderer.render_depth, poses)
     renderer.close()
 
-    print(f"building: {occupancy.name}, grid {occupancy.shape[1]} x {occupancy.shape[0]} at {occupancy.resolution} m")
-    print(f"floor plan {plan_s * 1e3:.0f} ms, extrude {extrude_s * 1e3:.1f} ms, renderer build {build_s * 1e3:.0f} ms")
-    print(f"scene triangles: {triangle_count(scene)} "
-          + ", ".join(f"{k} {len(g.faces)}" for k, g in scene.geometry.items()))
-    print(f"rgb {spec.width}x{spec.height}: {1 / rgb_s:.1f} fps, {rgb_s * 1e3:.2f} ms/frame over {args.frames} frames")
+    print(
+        f"building: {occupancy.name}, grid {occupancy.shape[1]} x {occupancy.shape[0]} at {occupancy.resolution} m"
+    )
+    print(
+        f"floor plan {plan_s * 1e3:.0f} ms, extrude {extrude_s * 1e3:.1f} ms, renderer build {build_s * 1e3:.0f} ms"
+    )
+    print(
+        f"scene triangles: {triangle_count(scene)} "
+        + ", ".join(f"{k} {len(g.faces)}" for k, g in scene.geometry.items())
+    )
+    print(
+        f"rgb {spec.width}x{spec.height}: {1 / rgb_s:.1f} fps, {rgb_s * 1e3:.2f} ms/frame over {args.frames} frames"
+    )
     print(f"depth {spec.width}x{spec.height}: {1 / depth_s:.1f} fps, {depth_s * 1e3:.2f} ms/frame")
 
 

@@ -18,8 +18,11 @@ from pipelines.planning.splines import build_candidates
 from pipelines.world.occupancy import OccupancyMap
 
 SHAPE = (120, 100, 9, 30)  # x, y at 0.1 m, v at 0.1 m/s over [-0.1, 0.7], 30 headings
-GRID = SimpleNamespace(lo=np.array([0.0, 0.0, -0.1, -np.pi]),
-                       spacing=np.array([0.1, 0.1, 0.1, 2 * np.pi / 30]), shape=SHAPE)
+GRID = SimpleNamespace(
+    lo=np.array([0.0, 0.0, -0.1, -np.pi]),
+    spacing=np.array([0.1, 0.1, 0.1, 2 * np.pi / 30]),
+    shape=SHAPE,
+)
 
 
 def smooth_random(rng, scale: float, offset: float) -> np.ndarray:
@@ -36,10 +39,13 @@ def structured_maps(rng, goal=(9.0, 5.0)):
     xx, yy = np.meshgrid(x, y, indexing="ij")
     bearing = np.arctan2(goal[1] - yy, goal[0] - xx)
     ttr = (np.hypot(xx - goal[0], yy - goal[1]) / 0.6)[:, :, None, None] + 2.0 * (
-        1 - np.cos(phi[None, None, None, :] - bearing[:, :, None, None]))
+        1 - np.cos(phi[None, None, None, :] - bearing[:, :, None, None])
+    )
     ttr = np.broadcast_to(ttr, SHAPE)
     centres = rng.uniform([0, 0], [12, 10], size=(12, 2))
-    clear = np.min(np.hypot(xx[..., None] - centres[:, 0], yy[..., None] - centres[:, 1]), axis=2) - 0.5
+    clear = (
+        np.min(np.hypot(xx[..., None] - centres[:, 0], yy[..., None] - centres[:, 1]), axis=2) - 0.5
+    )
     ttc = np.clip(clear / 0.1, 0, 100)[:, :, None, None] * np.ones(SHAPE)
     return ttr.astype(np.float32), ttc.astype(np.float32)
 
@@ -51,7 +57,7 @@ def building(rng, res=0.05) -> OccupancyMap:
     occ[[0, -1], :] = occ[:, [0, -1]] = True
     for x0, y0 in rng.uniform([1, 1], [11, 9], size=(12, 2)):
         if np.hypot(x0 - 6, y0 - 5) > 1.5 and np.hypot(x0 - 9, y0 - 5) > 1.0:
-            occ[int(y0 / res):int((y0 + 0.6) / res), int(x0 / res):int((x0 + 0.4) / res)] = True
+            occ[int(y0 / res) : int((y0 + 0.6) / res), int(x0 / res) : int((x0 + 0.4) / res)] = True
     return OccupancyMap(occ, res)
 
 
@@ -72,8 +78,14 @@ def stride_study(cost, rng, strides=(2, 4, 6), n_states=40):
     full = {}
     rows = {s: [0, []] for s in strides}
     for _ in range(n_states):
-        state = np.array([rng.uniform(3, 9), rng.uniform(2.5, 7.5), rng.uniform(0, 0.6),
-                          rng.uniform(-np.pi, np.pi)])
+        state = np.array(
+            [
+                rng.uniform(3, 9),
+                rng.uniform(2.5, 7.5),
+                rng.uniform(0, 0.6),
+                rng.uniform(-np.pi, np.pi),
+            ]
+        )
         v_bin = expert.library.speed_bin(state[2]) * expert.library.speed_step
         if v_bin not in full:
             full[v_bin] = build_candidates(v_bin, expert.grid.points, expert.limits, 6.0, 120, 1)
@@ -82,15 +94,20 @@ def stride_study(cost, rng, strides=(2, 4, 6), n_states=40):
         best = exact.min()
         spread = np.percentile(exact, 90) - best
         for s in strides:
-            sub = build_candidates(v_bin, expert.grid.points, expert.limits, 6.0, 120, s) \
-                if s != 1 else full[v_bin]
+            sub = (
+                build_candidates(v_bin, expert.grid.points, expert.limits, 6.0, 120, s)
+                if s != 1
+                else full[v_bin]
+            )
             pick = int(np.argmin(cost.evaluate(sub.states, pose)))
             rows[s][0] += int(exact[pick] == best)
             rows[s][1].append((exact[pick] - best) / max(spread, 1e-9))
     for s in strides:
         same, regret = rows[s]
-        print(f"  stride {s}: same choice {same}/{n_states}, regret (full-horizon cost, fraction of "
-              f"the best-to-90th-percentile spread) mean {np.mean(regret):.4f} max {np.max(regret):.4f}")
+        print(
+            f"  stride {s}: same choice {same}/{n_states}, regret (full-horizon cost, fraction of "
+            f"the best-to-90th-percentile spread) mean {np.mean(regret):.4f} max {np.max(regret):.4f}"
+        )
 
 
 def main():
@@ -98,39 +115,52 @@ def main():
     rng = np.random.default_rng(0)
     ttr = SimpleNamespace(values=smooth_random(rng, 60.0, 0.0), grid=GRID)
     ttc = SimpleNamespace(values=smooth_random(rng, 60.0, 40.0), grid=GRID)
-    shifted = SimpleNamespace(lo=GRID.lo + np.array([0.05, 0.05, 0, 0]), spacing=GRID.spacing,
-                              shape=SHAPE)
+    shifted = SimpleNamespace(
+        lo=GRID.lo + np.array([0.05, 0.05, 0, 0]), spacing=GRID.spacing, shape=SHAPE
+    )
     ttc_misaligned = SimpleNamespace(values=ttc.values, grid=shifted)
     goal = (9.0, 5.0)
     print(f"value maps {SHAPE}, float32; one numba thread")
-    for label, c in (("aligned TTR/TTC grids (one combined lookup)", ReachabilityCost(ttr, ttc)),
-                     ("misaligned grids (two lookups)", ReachabilityCost(ttr, ttc_misaligned))):
+    for label, c in (
+        ("aligned TTR/TTC grids (one combined lookup)", ReachabilityCost(ttr, ttc)),
+        ("misaligned grids (two lookups)", ReachabilityCost(ttr, ttc_misaligned)),
+    ):
         for stride in (1, 4):
             expert = Expert(c, cost_stride=stride)
             for v0 in (0.0, 0.3):
                 state = np.array([6.0, 5.0, v0, 0.3])
                 n = len(expert.candidates(v0))
                 t_min, t_med = time_replan(expert, state, goal)
-                print(f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
-                      f"replan min {t_min:.1f} ms, median {t_med:.1f} ms")
+                print(
+                    f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
+                    f"replan min {t_min:.1f} ms, median {t_med:.1f} ms"
+                )
     heuristic = HeuristicCost(building(rng), goal)
     for stride in (1, 4):
         expert = Expert(heuristic, cost_stride=stride)
         state = np.array([6.0, 5.0, 0.0, 0.3])
         t_min, t_med = time_replan(expert, state, goal)
-        print(f"HeuristicCost (240 x 200 map), stride {stride}, v0 0.0: replan min {t_min:.1f} ms, "
-              f"median {t_med:.1f} ms")
+        print(
+            f"HeuristicCost (240 x 200 map), stride {stride}, v0 0.0: replan min {t_min:.1f} ms, "
+            f"median {t_med:.1f} ms"
+        )
     expert = Expert(ReachabilityCost(ttr, ttc))
     t0 = time.perf_counter()
     build_candidates(0.0, expert.grid.points, expert.limits, 6.0, 120, 4)
-    print(f"building one speed bin's candidate set (21,483 splines, one thread): "
-          f"{1e3 * (time.perf_counter() - t0):.0f} ms")
+    print(
+        f"building one speed bin's candidate set (21,483 splines, one thread): "
+        f"{1e3 * (time.perf_counter() - t0):.0f} ms"
+    )
     print("cost-stride study, random smooth maps:")
     stride_study(ReachabilityCost(ttr, ttc), rng)
     s_ttr, s_ttc = structured_maps(rng)
     print("cost-stride study, distance TTR and obstacle TTC:")
-    stride_study(ReachabilityCost(SimpleNamespace(values=s_ttr, grid=GRID),
-                                  SimpleNamespace(values=s_ttc, grid=GRID)), rng)
+    stride_study(
+        ReachabilityCost(
+            SimpleNamespace(values=s_ttr, grid=GRID), SimpleNamespace(values=s_ttc, grid=GRID)
+        ),
+        rng,
+    )
 
 
 if __name__ == "__main__":

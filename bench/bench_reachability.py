@@ -34,16 +34,22 @@ def bench_ttr_window():
     grid = StateGrid.window((0.0, 12.0), (0.0, 10.0), 0.1)
     xs, ys = grid.xy_nodes()
     free = rooms(xs, ys, 12.0, 10.0)
-    solve_ttr(StateGrid.window((0, 2), (0, 2), 0.1), np.ones((21, 21), bool), (1, 1), 0.1)  # compile
+    solve_ttr(
+        StateGrid.window((0, 2), (0, 2), 0.1), np.ones((21, 21), bool), (1, 1), 0.1
+    )  # compile
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     vf = solve_ttr(grid, free, (2.0, 2.0), 0.1)
-    grown = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss) * 1024  # ru_maxrss is in KiB on Linux
+    grown = (
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss
+    ) * 1024  # ru_maxrss is in KiB on Linux
     s = vf.stats
     reached = (vf.values < vf.cap)[free].mean()
-    print(f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {s['seconds']:.2f} s, "
-          f"{s['iterations']} iterations, final change {s['final_change']:.4f} s, "
-          f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% of free states; "
-          f"peak memory grew {grown / vf.values.nbytes:.1f} x the value array ({vf.values.nbytes / 2**20:.0f} MiB)")
+    print(
+        f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {s['seconds']:.2f} s, "
+        f"{s['iterations']} iterations, final change {s['final_change']:.4f} s, "
+        f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% of free states; "
+        f"peak memory grew {grown / vf.values.nbytes:.1f} x the value array ({vf.values.nbytes / 2**20:.0f} MiB)"
+    )
 
 
 def bench_ttc_scaling():
@@ -53,15 +59,23 @@ def bench_ttc_scaling():
         xs, ys = grid.xy_nodes()
         vf = solve_ttc(grid, rooms(xs, ys, side, side))
         s = vf.stats
-        print(f"TTC {side:.0f} m x {side:.0f} m {grid.shape}: {s['seconds']:.2f} s, {s['iterations']} iterations, "
-              f"{1e3 * s['seconds'] / side**2:.2f} ms per m^2, {s['nodes_per_second'] / 1e6:.2f} M nodes/s")
+        print(
+            f"TTC {side:.0f} m x {side:.0f} m {grid.shape}: {s['seconds']:.2f} s, {s['iterations']} iterations, "
+            f"{1e3 * s['seconds'] / side**2:.2f} ms per m^2, {s['nodes_per_second'] / 1e6:.2f} M nodes/s"
+        )
 
 
 def door_room_clearance(xs, ys):
     """NUMERICS.md door room: signed distance (m, > 0 free) to 0.3 m outer walls and a 0.4 m wall at x = 5
     with a 1 m door at y in [4.5, 5.5]."""
-    boxes = [(0.0, 0.3, 0.0, 10.0), (9.7, 10.0, 0.0, 10.0), (0.0, 10.0, 0.0, 0.3), (0.0, 10.0, 9.7, 10.0),
-             (4.8, 5.2, 0.0, 4.5), (4.8, 5.2, 5.5, 10.0)]
+    boxes = [
+        (0.0, 0.3, 0.0, 10.0),
+        (9.7, 10.0, 0.0, 10.0),
+        (0.0, 10.0, 0.0, 0.3),
+        (0.0, 10.0, 9.7, 10.0),
+        (4.8, 5.2, 0.0, 4.5),
+        (4.8, 5.2, 5.5, 10.0),
+    ]
     dist = np.full(xs.shape, np.inf)
     for x0, x1, y0, y1 in boxes:
         qx = np.abs(xs - 0.5 * (x0 + x1)) - 0.5 * (x1 - x0)
@@ -98,7 +112,9 @@ def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
 
         @property
         def bounding_box(self):
-            return hj.sets.Box(-jnp.array([self.r, self.r, self.p]), jnp.array([self.r, self.r, self.p]))
+            return hj.sets.Box(
+                -jnp.array([self.r, self.r, self.p]), jnp.array([self.r, self.r, self.p])
+            )
 
         @property
         def ndim(self):
@@ -106,9 +122,12 @@ def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
 
     class Car(hj.ControlAndDisturbanceAffineDynamics):
         def __init__(self):
-            super().__init__("min", "max", hj.sets.Box(jnp.array([-lim.a_max, -lim.w_max]),
-                                                       jnp.array([lim.a_max, lim.w_max])),
-                             DiscAndInterval(dist.xy, dist.phi))
+            super().__init__(
+                "min",
+                "max",
+                hj.sets.Box(jnp.array([-lim.a_max, -lim.w_max]), jnp.array([lim.a_max, lim.w_max])),
+                DiscAndInterval(dist.xy, dist.phi),
+            )
 
         def open_loop_dynamics(self, s, t):
             return jnp.array([s[2] * jnp.cos(s[3]), s[2] * jnp.sin(s[3]), 0.0, 0.0])
@@ -121,25 +140,38 @@ def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
 
         def optimal_control_and_disturbance(self, s, t, grad):
             u, d = super().optimal_control_and_disturbance(s, t, grad)
-            a = jnp.where(((s[2] >= lim.v_max) & (u[0] > 0)) | ((s[2] <= 0.0) & (u[0] < 0)), 0.0, u[0])
+            a = jnp.where(
+                ((s[2] >= lim.v_max) & (u[0] > 0)) | ((s[2] <= 0.0) & (u[0] < 0)), 0.0, u[0]
+            )
             return jnp.array([a, u[1]]), d
 
     grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
-        hj.sets.Box(jnp.array([0.0, 0.0, 0.0, -np.pi]), jnp.array([10.0, 10.0, lim.v_max, np.pi])), shape,
-        periodic_dims=3)
-    xs, ys = np.meshgrid(np.asarray(grid.coordinate_vectors[0]), np.asarray(grid.coordinate_vectors[1]),
-                         indexing="ij")
+        hj.sets.Box(jnp.array([0.0, 0.0, 0.0, -np.pi]), jnp.array([10.0, 10.0, lim.v_max, np.pi])),
+        shape,
+        periodic_dims=3,
+    )
+    xs, ys = np.meshgrid(
+        np.asarray(grid.coordinate_vectors[0]),
+        np.asarray(grid.coordinate_vectors[1]),
+        indexing="ij",
+    )
     avoid = np.broadcast_to(-door_room_clearance(xs, ys)[:, :, None, None], shape)
-    target = np.broadcast_to((np.hypot(xs - goal[0], ys - goal[1]) - radius)[:, :, None, None], shape)
+    target = np.broadcast_to(
+        (np.hypot(xs - goal[0], ys - goal[1]) - radius)[:, :, None, None], shape
+    )
     settings = hj.SolverSettings.with_accuracy(
-        "very_high", hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
-        value_postprocessor=hj.solver.static_obstacle(jnp.asarray(avoid)))
+        "very_high",
+        hamiltonian_postprocessor=hj.solver.backwards_reachable_tube,
+        value_postprocessor=hj.solver.static_obstacle(jnp.asarray(avoid)),
+    )
     car = Car()  # once: a new Car per call is a new static argument, hence a new compilation
     initial = jnp.maximum(jnp.asarray(target), jnp.asarray(avoid))
     cache_size = getattr(hj.step, "_cache_size", None)
     compiles_before = cache_size() if cache_size else None
 
-    start = time.perf_counter()  # warm-up: trace + XLA compile + one step, same argument types as below
+    start = (
+        time.perf_counter()
+    )  # warm-up: trace + XLA compile + one step, same argument types as below
     hj.step(settings, car, grid, 0.0, initial, -dt, progress_bar=False).block_until_ready()
     first_call = time.perf_counter() - start
 
@@ -177,19 +209,21 @@ def bench_hj_door_room(shape):
     by_speed = " ".join(f"{np.nanmean(rel[:, :, k]):+.3f}" for k in range(shape[2]))
     flat = rel[both]
     ours_seconds = mine.stats["seconds"]
-    print(f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s "
-          f"({mine.stats['iterations']} iterations), hj_reachability solve {hj_seconds:.1f} s "
-          f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, {1e3 * hj_seconds / steps:.0f} ms a step), "
-          f"speed ratio {hj_seconds / ours_seconds:.0f}x\n"
-          f"  hj_reachability compile {compile_seconds:.1f} s apart from the solve (first call "
-          f"{first_call:.1f} s incl. one step; hj.step compiled "
-          f"{'?' if compiles is None else compiles} time(s) in all)\n"
-          f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): mean {flat.mean():+.3f}, "
-          f"mean abs {np.abs(flat).mean():.3f}, worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
-          f"  mean by speed (v = 0 .. v_max): {by_speed}\n"
-          f"  reached by ours only: {(ours & ~theirs).sum()} (median clearance "
-          f"{np.median(np.broadcast_to(clearance[:, :, None, None], shape)[ours & ~theirs]) if (ours & ~theirs).any() else 0:.2f} m), "
-          f"by hj_reachability only: {(theirs & ~ours).sum()}")
+    print(
+        f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s "
+        f"({mine.stats['iterations']} iterations), hj_reachability solve {hj_seconds:.1f} s "
+        f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, {1e3 * hj_seconds / steps:.0f} ms a step), "
+        f"speed ratio {hj_seconds / ours_seconds:.0f}x\n"
+        f"  hj_reachability compile {compile_seconds:.1f} s apart from the solve (first call "
+        f"{first_call:.1f} s incl. one step; hj.step compiled "
+        f"{'?' if compiles is None else compiles} time(s) in all)\n"
+        f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): mean {flat.mean():+.3f}, "
+        f"mean abs {np.abs(flat).mean():.3f}, worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
+        f"  mean by speed (v = 0 .. v_max): {by_speed}\n"
+        f"  reached by ours only: {(ours & ~theirs).sum()} (median clearance "
+        f"{np.median(np.broadcast_to(clearance[:, :, None, None], shape)[ours & ~theirs]) if (ours & ~theirs).any() else 0:.2f} m), "
+        f"by hj_reachability only: {(theirs & ~ours).sum()}"
+    )
 
 
 def hardware():
@@ -197,12 +231,17 @@ def hardware():
     model = "unknown CPU"
     try:
         with open("/proc/cpuinfo") as f:
-            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+            model = next(
+                (line.split(":", 1)[1].strip() for line in f if line.startswith("model name")),
+                model,
+            )
     except OSError:
         pass
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{model}, {os.cpu_count()} cores ({usable} usable by this process), {platform.machine()}, " \
-           f"Python {platform.python_version()}"
+    return (
+        f"{model}, {os.cpu_count()} cores ({usable} usable by this process), {platform.machine()}, "
+        f"Python {platform.python_version()}"
+    )
 
 
 def main():
@@ -215,11 +254,15 @@ def main():
     try:
         import hj_reachability  # noqa: F401
     except ImportError:
-        print("hj_reachability comparison skipped: `import hj_reachability` failed (pip install jax hj-reachability)")
+        print(
+            "hj_reachability comparison skipped: `import hj_reachability` failed (pip install jax hj-reachability)"
+        )
         return
     for shape in ((41, 41, 7, 16), (61, 61, 9, 24)):
         if shape[0] > 41 and "--hj-large" not in sys.argv:
-            print("door room 61 x 61 x 9 x 24 skipped (about 4 min of hj_reachability; pass --hj-large)")
+            print(
+                "door room 61 x 61 x 9 x 24 skipped (about 4 min of hj_reachability; pass --hj-large)"
+            )
             continue
         bench_hj_door_room(shape)
 

@@ -1,6 +1,6 @@
 """A small public API: value maps, expert datasets and trained policies as numpy in, numpy out.
 
-    from pipelines.api import open_value_map, open_dataset, load_policy, export_torchscript
+from pipelines.api import open_value_map, open_dataset, load_policy, export_torchscript
 """
 
 from __future__ import annotations
@@ -11,8 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ValueMap", "Dataset", "Policy", "open_value_map", "open_dataset", "load_policy",
-           "export_torchscript"]
+__all__ = [
+    "ValueMap",
+    "Dataset",
+    "Policy",
+    "open_value_map",
+    "open_dataset",
+    "load_policy",
+    "export_torchscript",
+]
 
 
 class ValueMap:
@@ -111,14 +118,17 @@ class Policy:
 
         if head != self.head:
             call = "waypoint" if self.head == "wayptnav" else "controls"
-            raise ValueError(f"this policy has the '{self.head}' head: call Policy.{call}(), "
-                             f"not the '{head}' output")
+            raise ValueError(
+                f"this policy has the '{self.head}' head: call Policy.{call}(), "
+                f"not the '{head}' output"
+            )
         image, single = _batch(image, np.uint8, (None, None, 3), "image (H, W, 3)")
         goal, _ = _batch(goal, np.float32, (2,), "goal (x, y)")
         speed, _ = _batch(speed, np.float32, (2,), "speed (v, w)")
         if not len(image) == len(goal) == len(speed):
-            raise ValueError(f"batch sizes differ: image {len(image)}, goal {len(goal)}, "
-                             f"speed {len(speed)}")
+            raise ValueError(
+                f"batch sizes differ: image {len(image)}, goal {len(goal)}, speed {len(speed)}"
+            )
         with torch.no_grad():
             out = self.model.predict(*(torch.from_numpy(a) for a in (image, goal, speed))).numpy()
         return out[0] if single else out
@@ -150,7 +160,12 @@ def _scriptable(model):
 
         def __init__(self, net):
             super().__init__()
-            self.backbone, self.reduce, self.fc, self.out = net.backbone, net.reduce, net.fc, net.head
+            self.backbone, self.reduce, self.fc, self.out = (
+                net.backbone,
+                net.reduce,
+                net.fc,
+                net.head,
+            )
             for name, buf in net.named_buffers(recurse=False):
                 self.register_buffer(name, buf.detach().clone())
             self.size = int(net.config.input_size)
@@ -160,8 +175,13 @@ def _scriptable(model):
         def forward(self, image: torch.Tensor, goal: torch.Tensor, speed: torch.Tensor):
             x = image.permute(0, 3, 1, 2).float() / 255.0
             if x.shape[2] != self.size or x.shape[3] != self.size:
-                x = F.interpolate(x, size=[self.size, self.size], mode="bilinear",
-                                  align_corners=False, antialias=True)
+                x = F.interpolate(
+                    x,
+                    size=[self.size, self.size],
+                    mode="bilinear",
+                    align_corners=False,
+                    antialias=True,
+                )
             x = self.reduce(self.backbone((x - self.image_mean) / self.image_std)).flatten(1)
             g = (goal.float() - self.goal_mean) / self.goal_std
             v = (speed.float() - self.speed_mean) / self.speed_std
@@ -176,11 +196,18 @@ def _scriptable(model):
 
 def _describe(config) -> dict:
     """The exported file's metadata: head, config, what goes in and what comes out."""
-    out = ("waypoint (B, 3) [x m, y m, theta rad] robot frame" if config.head == "wayptnav"
-           else "controls (B, K, 2) [v m/s, w rad/s] per step")
-    return {"head": config.head, "config": config.to_dict(), "outputs": out,
-            "inputs": "image uint8 (B, H, W, 3), goal float32 (B, 2) robot frame m, "
-                      "speed float32 (B, 2) [v m/s, w rad/s]"}
+    out = (
+        "waypoint (B, 3) [x m, y m, theta rad] robot frame"
+        if config.head == "wayptnav"
+        else "controls (B, K, 2) [v m/s, w rad/s] per step"
+    )
+    return {
+        "head": config.head,
+        "config": config.to_dict(),
+        "outputs": out,
+        "inputs": "image uint8 (B, H, W, 3), goal float32 (B, 2) robot frame m, "
+        "speed float32 (B, 2) [v m/s, w rad/s]",
+    }
 
 
 def export_torchscript(model_path, out_path) -> dict:

@@ -36,8 +36,10 @@ def check_name(value, where: str, field_name: str) -> str:
     may hold only SAFE_NAME_RULE: no separators, no '..', nothing hidden.
     """
     if not isinstance(value, str) or not SAFE_NAME.fullmatch(value) or len(value) > NAME_MAX:
-        raise ConfigError(f"{where}: {field_name}: {value!r} is not a valid name (use only "
-                          f"{SAFE_NAME_RULE}, at most {NAME_MAX} characters)")
+        raise ConfigError(
+            f"{where}: {field_name}: {value!r} is not a valid name (use only "
+            f"{SAFE_NAME_RULE}, at most {NAME_MAX} characters)"
+        )
     return value
 
 
@@ -64,8 +66,10 @@ def task_file_names(items: list, where: str) -> list:
         if goal_id != "":
             check_name(goal_id, where, f"task {i}: goal_id")
         if task_id in seen:
-            raise ConfigError(f"{where}: task {i}: task_id {task_id!r} is already used by task "
-                              f"{seen[task_id]}; task ids must be unique in the file")
+            raise ConfigError(
+                f"{where}: task {i}: task_id {task_id!r} is already used by task "
+                f"{seen[task_id]}; task ids must be unique in the file"
+            )
         seen[task_id] = i
         ids.append(task_id)
     return ids
@@ -94,8 +98,10 @@ def building_entry_name(entry) -> str | None:
 def _f(default, lo=None, hi=None, doc=""):
     """A field with a default, an optional closed range and a one-line description."""
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: typing.cast(Any, default).copy(),
-                     metadata={"lo": lo, "hi": hi, "doc": doc})
+        return field(
+            default_factory=lambda: typing.cast(Any, default).copy(),
+            metadata={"lo": lo, "hi": hi, "doc": doc},
+        )
     return field(default=default, metadata={"lo": lo, "hi": hi, "doc": doc})
 
 
@@ -152,10 +158,15 @@ class ValuesConfig:
     """compute-values: the TTC map per building and a TTR map per task."""
 
     xy_spacing: float = _f(0.1, 0.01, 1.0, "TTR grid spacing in x and y, and TTC's as stored (m)")
-    ttc_spacing: float = _f(0.05, 0.01, 1.0, "TTC is solved at this spacing (a divisor of xy_spacing)")
-    ttc_resample: bool = _f(True, doc="store TTC resampled to xy_spacing, as the paper's code did; "
-                            "false keeps the solve's spacing, so the cost's lookups do not smear "
-                            "walls by a TTR cell and doors a few cells wide stay open")
+    ttc_spacing: float = _f(
+        0.05, 0.01, 1.0, "TTC is solved at this spacing (a divisor of xy_spacing)"
+    )
+    ttc_resample: bool = _f(
+        True,
+        doc="store TTC resampled to xy_spacing, as the paper's code did; "
+        "false keeps the solve's spacing, so the cost's lookups do not smear "
+        "walls by a TTR cell and doors a few cells wide stay open",
+    )
     v_cells: int = _f(9, 3, 64, "speed nodes over [v_lo, v_hi]")
     v_lo: float = _f(-0.1, -1.0, 0.0)
     v_hi: float = _f(0.7, 0.1, 10.0)
@@ -202,8 +213,16 @@ class TrainConfig:
 class EvaluateConfig:
     """evaluate: closed-loop navigation in held-out buildings."""
 
-    agents: list = _f(["wayptnav-reachability", "wayptnav-heuristic", "e2e-reachability",
-                       "e2e-heuristic", "expert-reachability", "expert-heuristic"])
+    agents: list = _f(
+        [
+            "wayptnav-reachability",
+            "wayptnav-heuristic",
+            "e2e-reachability",
+            "e2e-heuristic",
+            "expert-reachability",
+            "expert-heuristic",
+        ]
+    )
     replan_hz: float = _f(4.0, 0.01, 100.0)
     sweep_hz: list = _f([], doc="replan frequencies to sweep, e.g. [0.67, 1, 2, 4, 6.67]")
     episode_s: float = _f(80.0, 1.0, 1e4)
@@ -302,25 +321,34 @@ def _check_whole(cfg: Config, path: Path) -> None:
             field_name = f"{key}.name" if isinstance(entry, dict) and entry.get("name") else key
             check_name(name, str(path), f"{field_name} (building name)")
             if name in seen:
-                raise ConfigError(f"{path}: {field_name}: the building name {name!r} is already "
-                                  f"used by {seen[name]}; give entries distinct `name`s")
+                raise ConfigError(
+                    f"{path}: {field_name}: the building name {name!r} is already "
+                    f"used by {seen[name]}; give entries distinct `name`s"
+                )
             seen[name] = key
     agents = cfg.evaluate.agents
     if not agents:
-        raise ConfigError(f"{path}: evaluate.agents: empty; name at least one agent, e.g. "
-                          "wayptnav-reachability")
+        raise ConfigError(
+            f"{path}: evaluate.agents: empty; name at least one agent, e.g. wayptnav-reachability"
+        )
     experts = sorted(CHOICES["generate.experts"])
     for agent in agents:
         kind, _, expert = agent.partition("-") if isinstance(agent, str) else ("", "", "")
         if kind not in AGENT_KINDS or expert not in experts:
-            raise ConfigError(f"{path}: evaluate.agents: {agent!r} is not <kind>-<expert> with kind "
-                              f"one of {list(AGENT_KINDS)} and expert one of {experts}")
+            raise ConfigError(
+                f"{path}: evaluate.agents: {agent!r} is not <kind>-<expert> with kind "
+                f"one of {list(AGENT_KINDS)} and expert one of {experts}"
+            )
     if len(set(agents)) != len(agents):
         dupe = next(a for a in agents if agents.count(a) > 1)
         raise ConfigError(f"{path}: evaluate.agents: {dupe!r} is listed twice")
     for hz in cfg.evaluate.sweep_hz:
-        if (not isinstance(hz, (int, float)) or isinstance(hz, bool) or not math.isfinite(hz)
-                or hz <= 0):
+        if (
+            not isinstance(hz, (int, float))
+            or isinstance(hz, bool)
+            or not math.isfinite(hz)
+            or hz <= 0
+        ):
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
 
 
@@ -348,8 +376,10 @@ def _build(cls, data: Any, prefix: str, path: Path):
     if unknown:
         raise ConfigError(f"{path}: unknown key {prefix}{unknown[0]} (known: {', '.join(fields)})")
     hints = typing.get_type_hints(cls)
-    values = {name: _value(fields[name], hints[name], data[name], f"{prefix}{name}", path)
-              for name in data}
+    values = {
+        name: _value(fields[name], hints[name], data[name], f"{prefix}{name}", path)
+        for name in data
+    }
     return cls(**values)
 
 

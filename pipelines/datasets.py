@@ -62,27 +62,67 @@ class Feature:
 # Dimension names are per feature: xarray needs one size per name across a shard, and the
 # "step" feature owns that name.
 FEATURES: dict[str, Feature] = {
-    "image": Feature("uint8", ("H", "W", 3), "RGB pixel 0-255", ("height", "width", "channel"),
-                     "camera image (RGB, 0-255)", components=("red", "green", "blue")),
-    "speed": Feature("float32", (2,), "(v m/s, w rad/s)", ("speed_component",),
-                     "robot speed (forward, angular)", components=("v", "w"),
-                     component_units=("m/s", "rad/s")),
-    "goal": Feature("float32", (2,), "(x m, y m) robot frame", ("goal_component",),
-                    "goal position in the robot frame", "m", ("x", "y")),
-    "waypoint": Feature("float32", (3,), "(x m, y m, theta rad) robot frame",
-                        ("waypoint_component",), "expert waypoint in the robot frame",
-                        components=("x", "y", "theta"), component_units=("m", "m", "rad")),
-    "controls": Feature("float32", ("K", 2), "applied (v m/s, w rad/s) per step of DT",
-                        ("control_step", "control_component"),
-                        "expert controls applied per step of DT", components=("v", "w"),
-                        component_units=("m/s", "rad/s")),
-    "state": Feature("float32", (4,), "(x m, y m, v m/s, phi rad) world frame",
-                     ("state_component",), "robot state in the world frame",
-                     components=("x", "y", "v", "phi"),
-                     component_units=("m", "m", "m/s", "rad")),
+    "image": Feature(
+        "uint8",
+        ("H", "W", 3),
+        "RGB pixel 0-255",
+        ("height", "width", "channel"),
+        "camera image (RGB, 0-255)",
+        components=("red", "green", "blue"),
+    ),
+    "speed": Feature(
+        "float32",
+        (2,),
+        "(v m/s, w rad/s)",
+        ("speed_component",),
+        "robot speed (forward, angular)",
+        components=("v", "w"),
+        component_units=("m/s", "rad/s"),
+    ),
+    "goal": Feature(
+        "float32",
+        (2,),
+        "(x m, y m) robot frame",
+        ("goal_component",),
+        "goal position in the robot frame",
+        "m",
+        ("x", "y"),
+    ),
+    "waypoint": Feature(
+        "float32",
+        (3,),
+        "(x m, y m, theta rad) robot frame",
+        ("waypoint_component",),
+        "expert waypoint in the robot frame",
+        components=("x", "y", "theta"),
+        component_units=("m", "m", "rad"),
+    ),
+    "controls": Feature(
+        "float32",
+        ("K", 2),
+        "applied (v m/s, w rad/s) per step of DT",
+        ("control_step", "control_component"),
+        "expert controls applied per step of DT",
+        components=("v", "w"),
+        component_units=("m/s", "rad/s"),
+    ),
+    "state": Feature(
+        "float32",
+        (4,),
+        "(x m, y m, v m/s, phi rad) world frame",
+        ("state_component",),
+        "robot state in the world frame",
+        components=("x", "y", "v", "phi"),
+        component_units=("m", "m", "m/s", "rad"),
+    ),
     "episode": Feature("int64", (), "episode id", (), "episode id"),
-    "step": Feature("int32", (), "simulation step index in the episode", (),
-                    "simulation step index in the episode"),
+    "step": Feature(
+        "int32",
+        (),
+        "simulation step index in the episode",
+        (),
+        "simulation step index in the episode",
+    ),
 }
 LABELS = ("waypoint", "controls")  # optional: a shard needs at least one
 REQUIRED = tuple(n for n in FEATURES if n not in LABELS)
@@ -148,8 +188,14 @@ def write_shard(path, columns: dict[str, np.ndarray], attrs: dict | None = None)
         arr = np.ascontiguousarray(arr)
         rows = 1 if name == "image" else min(ROW_CHUNK, n)
         feat = FEATURES[name]
-        group.create_array(name, data=arr, chunks=(rows,) + arr.shape[1:], compressors=compressor,
-                           dimension_names=feat.dimension_names, attributes=feat.array_attrs())
+        group.create_array(
+            name,
+            data=arr,
+            chunks=(rows,) + arr.shape[1:],
+            compressors=compressor,
+            dimension_names=feat.dimension_names,
+            attributes=feat.array_attrs(),
+        )
     episodes = np.asarray(columns["episode"])
     summary = {
         "path": str(path),

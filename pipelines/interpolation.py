@@ -55,5 +55,6 @@ def bilinear(grid, x0, y0, res, x, y, outside):
     iy = min(max(int(np.floor(fy)), 0), ny - 2)
     tx = min(max(fx - ix, 0.0), 1.0)
     ty = min(max(fy - iy, 0.0), 1.0)
-    return ((1 - ty) * ((1 - tx) * grid[iy, ix] + tx * grid[iy, ix + 1])
-            + ty * ((1 - tx) * grid[iy + 1, ix] + tx * grid[iy + 1, ix + 1]))
+    return (1 - ty) * ((1 - tx) * grid[iy, ix] + tx * grid[iy, ix + 1]) + ty * (
+        (1 - tx) * grid[iy + 1, ix] + tx * grid[iy + 1, ix + 1]
+    )

@@ -47,11 +47,21 @@ class StoreError(ReachnavError, RuntimeError):
 
 def check_unit_name(name: str) -> str:
     """A unit name is one path component: no separator, not '.', '..' or hidden; StoreError if not."""
-    if (not isinstance(name, str) or not name or name.startswith(".") or "/" in name
-            or "\\" in name or os.sep in name or (os.altsep and os.altsep in name)
-            or "\0" in name or ".." in name):
-        raise StoreError(f"unit name {name!r}: not a plain folder name (no separators, no '..', "
-                         "not starting with '.')")
+    if (
+        not isinstance(name, str)
+        or not name
+        or name.startswith(".")
+        or "/" in name
+        or "\\" in name
+        or os.sep in name
+        or (os.altsep and os.altsep in name)
+        or "\0" in name
+        or ".." in name
+    ):
+        raise StoreError(
+            f"unit name {name!r}: not a plain folder name (no separators, no '..', "
+            "not starting with '.')"
+        )
     return name
 
 
@@ -71,8 +81,9 @@ def canonical_json(data) -> str:
 
 def stage_key(stage: str, semantic: dict, upstream: dict[str, str], version: int) -> str:
     """Content hash of a stage's semantic config, its upstream keys and its format version."""
-    blob = canonical_json({"stage": stage, "semantic": semantic, "upstream": upstream,
-                           "version": version})
+    blob = canonical_json(
+        {"stage": stage, "semantic": semantic, "upstream": upstream, "version": version}
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
@@ -93,12 +104,22 @@ def provenance() -> dict:
 
     root = Path(__file__).resolve().parent.parent
     try:
-        rev = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty"],
-                             capture_output=True, text=True, timeout=10).stdout.strip() or None
+        rev = (
+            subprocess.run(
+                ["git", "-C", str(root), "describe", "--always", "--dirty"],
+                capture_output=True,
+                text=True,
+                timeout=10,
+            ).stdout.strip()
+            or None
+        )
     except (OSError, subprocess.SubprocessError):
         rev = None
-    return {"code_revision": rev, "python": platform.python_version(),
-            "platform": platform.platform()}
+    return {
+        "code_revision": rev,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
 
 
 def write_json_atomic(path: Path, data) -> None:
@@ -166,19 +187,29 @@ class Artifact:
         if damage:
             raise StoreError(f"{damage}; rerun `reachnav {self.stage}` to redo it")
         if data is None:
-            raise StoreError(f"{self.path}: not finished (no {MANIFEST}); run `reachnav {self.stage}`")
+            raise StoreError(
+                f"{self.path}: not finished (no {MANIFEST}); run `reachnav {self.stage}`"
+            )
         if data.get("format_version") != self.version:
             raise StoreError(
                 f"{self.manifest_path}: format version {data.get('format_version')}, this reachnav "
-                f"reads {self.version}; rerun `reachnav {self.stage} --force`")
+                f"reads {self.version}; rerun `reachnav {self.stage} --force`"
+            )
         return data
 
     def write_manifest(self, body: dict, config: dict, upstream: dict[str, str]) -> dict:
         """Finish the artifact: record version, config, packages and upstream keys, atomically."""
-        data = {"stage": self.stage, "key": self.key, "format_version": self.version,
-                "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                "config": config, "upstream": upstream, "packages": package_versions(),
-                "provenance": provenance(), **body}
+        data = {
+            "stage": self.stage,
+            "key": self.key,
+            "format_version": self.version,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "config": config,
+            "upstream": upstream,
+            "packages": package_versions(),
+            "provenance": provenance(),
+            **body,
+        }
         write_json_atomic(self.manifest_path, data)
         return data
 
@@ -234,7 +265,8 @@ class Artifact:
                     if time.monotonic() >= deadline:
                         raise StoreError(
                             f"{self.path}: another reachnav process is working on this artifact "
-                            f"(lock {lock_path}); wait for it or stop it") from None
+                            f"(lock {lock_path}); wait for it or stop it"
+                        ) from None
                     time.sleep(0.2)
             try:
                 self.path.mkdir(parents=True, exist_ok=True)
@@ -250,7 +282,9 @@ class Store:
     def __init__(self, root: str | Path):
         self.root = Path(root)
 
-    def artifact(self, stage: str, semantic: dict, upstream: dict[str, str], version: int) -> Artifact:
+    def artifact(
+        self, stage: str, semantic: dict, upstream: dict[str, str], version: int
+    ) -> Artifact:
         """The artifact for a stage's semantic config and upstream keys."""
         return Artifact(self.root, stage, stage_key(stage, semantic, upstream, version), version)
 

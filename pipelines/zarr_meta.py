@@ -15,6 +15,9 @@ def consolidate(path) -> None:
     know it ignore it and read the arrays' own zarr.json files.
     """
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", category=ZarrUserWarning,
-                                message="Consolidated metadata is currently not part")
+        warnings.filterwarnings(
+            "ignore",
+            category=ZarrUserWarning,
+            message="Consolidated metadata is currently not part",
+        )
         zarr.consolidate_metadata(str(path))

@@ -48,19 +48,42 @@ def _global_options(top: bool) -> list:
     """The options every command takes, before its name (top) or after it (defaults unset)."""
     after = "" if top else " (also before the command)"
     return [
-        click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
-                     help="YAML config (default: configs/default.yaml, the paper's parameters)."
-                     + after),
-        click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-                     help="Override one config value, e.g. --set train.epochs=3 (repeatable)."),
-        click.option("--workspace", type=click.Path(file_okay=False),
-                     default="workspace" if top else None, show_default=top,
-                     help="Where artifacts live." + after),
-        click.option("--workers", type=int, default=DEFAULT_WORKERS if top else None,
-                     show_default=top, help="Local worker processes." + after),
-        click.option("--tasks", "tasks_file", type=click.Path(dir_okay=False, exists=True),
-                     default=None, help="JSON task list [{building, start: [x, y, phi], goal: "
-                     "[x, y]}] instead of sampling (the same as --set tasks.file=FILE)." + after),
+        click.option(
+            "--config",
+            "config_path",
+            type=click.Path(dir_okay=False),
+            default=None,
+            help="YAML config (default: configs/default.yaml, the paper's parameters)." + after,
+        ),
+        click.option(
+            "--set",
+            "overrides",
+            multiple=True,
+            metavar="KEY=VALUE",
+            help="Override one config value, e.g. --set train.epochs=3 (repeatable).",
+        ),
+        click.option(
+            "--workspace",
+            type=click.Path(file_okay=False),
+            default="workspace" if top else None,
+            show_default=top,
+            help="Where artifacts live." + after,
+        ),
+        click.option(
+            "--workers",
+            type=int,
+            default=DEFAULT_WORKERS if top else None,
+            show_default=top,
+            help="Local worker processes." + after,
+        ),
+        click.option(
+            "--tasks",
+            "tasks_file",
+            type=click.Path(dir_okay=False, exists=True),
+            default=None,
+            help="JSON task list [{building, start: [x, y, phi], goal: "
+            "[x, y]}] instead of sampling (the same as --set tasks.file=FILE)." + after,
+        ),
         click.option("--quiet", is_flag=True, help="No progress bars." + after),
     ]
 
@@ -70,10 +93,12 @@ GLOBAL_NAMES = ("config_path", "overrides", "workspace", "workers", "tasks_file"
 
 def _with_options(options: list):
     """Apply click option decorators in the order they are listed."""
+
     def apply(f):
         for option in reversed(options):
             f = option(f)
         return f
+
     return apply
 
 
@@ -94,6 +119,7 @@ def cli(ctx, **options):
 
 def session_command(f):
     """A command that takes the global options after its name too and gets the Session."""
+
     @functools.wraps(f)
     def command(*args, **kwargs):
         given = {k: kwargs.pop(k) for k in GLOBAL_NAMES}
@@ -115,8 +141,12 @@ def _session(before: dict, after: dict) -> Session:
         config = load_config(merged["config_path"], list(overrides))
     except ConfigError as err:
         _fail(str(err))
-    return Session(config, Path(merged["workspace"]), max(1, merged["workers"]),
-                   bool(before["quiet"] or after["quiet"]))
+    return Session(
+        config,
+        Path(merged["workspace"]),
+        max(1, merged["workers"]),
+        bool(before["quiet"] or after["quiet"]),
+    )
 
 
 def _stage(name: str, session: Session, force: bool, scheduler: str | None = None, **options):
@@ -146,8 +176,12 @@ def os_error(what: str, err: OSError) -> str:
 
 
 FORCE = click.option("--force", is_flag=True, help="Recompute even if the artifact is done.")
-SCHEDULER = click.option("--scheduler", default=None, metavar="ADDRESS",
-                         help="Submit units to a Dask cluster (e.g. tcp://host:8786).")
+SCHEDULER = click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="Submit units to a Dask cluster (e.g. tcp://host:8786).",
+)
 
 
 @cli.command("compute-values")
@@ -200,8 +234,11 @@ def run(session, force, scheduler):
         start = time.perf_counter()
         _stage(name, session, force, **opts)
         times[name] = time.perf_counter() - start
-    click.echo("wall time: " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())
-               + f"; total {sum(times.values()) / 60:.1f} min")
+    click.echo(
+        "wall time: "
+        + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())
+        + f"; total {sum(times.values()) / 60:.1f} min"
+    )
 
 
 @cli.command()
@@ -222,8 +259,12 @@ def status(session):
 
 
 @cli.command()
-@click.option("--out", type=click.Path(file_okay=False), default=None,
-              help="Folder for the pictures (default: <workspace>/buildings).")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Folder for the pictures (default: <workspace>/buildings).",
+)
 @click.option("--views", type=int, default=4, show_default=True, help="Camera views per building.")
 @session_command
 def buildings(session, out, views):
@@ -239,8 +280,13 @@ def verify(session):
 
 
 @cli.command()
-@click.option("--metrics", "metrics_path", type=click.Path(dir_okay=False, exists=True),
-              default=None, help="A metrics.json to show (default: this config's evaluation).")
+@click.option(
+    "--metrics",
+    "metrics_path",
+    type=click.Path(dir_okay=False, exists=True),
+    default=None,
+    help="A metrics.json to show (default: this config's evaluation).",
+)
 @session_command
 def report(session, metrics_path):
     """Print the paper-versus-ours tables of a finished evaluation (read only)."""

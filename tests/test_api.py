@@ -81,7 +81,9 @@ def models(tmp_path_factory):
     paths = {}
     for head in ("wayptnav", "e2e"):
         torch.manual_seed(0)
-        model = NavNet(ModelConfig(head=head, image_size=32, horizon=K, fc_width=32, fc_layers=2), stats)
+        model = NavNet(
+            ModelConfig(head=head, image_size=32, horizon=K, fc_width=32, fc_layers=2), stats
+        )
         paths[head] = root / f"{head}.pt"
         export_model(paths[head], model.eval(), stats, {"expert": "reachability"})
     return paths
@@ -170,11 +172,17 @@ def test_export_runs_with_plain_torch_and_matches(models, tmp_path, head):
         x = columns(3, size, size=size)
         np.savez(tmp_path / f"in{size}.npz", **{k: x[k] for k in ("image", "goal", "speed")})
         want[size] = getattr(policy, "waypoint" if head == "wayptnav" else "controls")(
-            x["image"], x["goal"], x["speed"])
+            x["image"], x["goal"], x["speed"]
+        )
     repo = str(__import__("pathlib").Path(__file__).resolve().parents[1])
     script = textwrap.dedent(RUN_ALONE.format(repo=repo))
-    proc = subprocess.run([sys.executable, "-I", "-c", script], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-I", "-c", script],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == head
     out = np.load(tmp_path / "out.npz")
@@ -190,7 +198,9 @@ def test_export_of_a_non_model_fails_clearly(tmp_path):
 
 
 def test_readme_snippet_runs(value_map, artifact, models, capsys):
-    exec(README, {"VALUES": str(value_map[0]), "DATA": str(artifact[0]),
-                  "MODEL": str(models["wayptnav"])})
+    exec(
+        README,
+        {"VALUES": str(value_map[0]), "DATA": str(artifact[0]), "MODEL": str(models["wayptnav"])},
+    )
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("50.0 (5, 9, 3, 8)") and lines[1].startswith("20 [")

@@ -19,12 +19,18 @@ def _invoke(tmp_path, monkeypatch, error: BaseException):
         yield  # a generator, as the stages are
 
     monkeypatch.setattr(verify, "run", run)
-    return CliRunner().invoke(cli, ["--config", "tests/data/tiny.yaml",
-                                    "--workspace", str(tmp_path), "verify"])
+    return CliRunner().invoke(
+        cli, ["--config", "tests/data/tiny.yaml", "--workspace", str(tmp_path), "verify"]
+    )
 
 
-@pytest.mark.parametrize("error", [ConfigError("tiny.yaml: train.epochs: expected an integer"),
-                                   StoreError("ws/train/abc: damaged manifest")])
+@pytest.mark.parametrize(
+    "error",
+    [
+        ConfigError("tiny.yaml: train.epochs: expected an integer"),
+        StoreError("ws/train/abc: damaged manifest"),
+    ],
+)
 def test_a_user_error_is_one_line(tmp_path, monkeypatch, error):
     assert isinstance(error, ReachnavError)
     result = _invoke(tmp_path, monkeypatch, error)
@@ -36,8 +42,9 @@ def test_an_os_error_says_what_failed_and_where(tmp_path, monkeypatch):
     error = OSError(errno.ENOSPC, "No space left on device", "/ws/generate/abc/units/s0.partial")
     result = _invoke(tmp_path, monkeypatch, error)
     assert result.exit_code == 2
-    assert result.output == ("reachnav: error: verify: No space left on device: "
-                             "/ws/generate/abc/units/s0.partial\n")
+    assert result.output == (
+        "reachnav: error: verify: No space left on device: /ws/generate/abc/units/s0.partial\n"
+    )
 
 
 @pytest.mark.parametrize("bug", [ValueError("bad shape"), KeyError("x"), ZeroDivisionError()])
@@ -48,8 +55,14 @@ def test_a_bug_is_not_dressed_as_a_user_error(tmp_path, monkeypatch, bug):
 
 
 def test_global_options_work_after_the_command_too(tmp_path):
-    opts = ["--config", "tests/data/tiny.yaml", "--workspace", str(tmp_path), "--set",
-            "train.epochs=3"]
+    opts = [
+        "--config",
+        "tests/data/tiny.yaml",
+        "--workspace",
+        str(tmp_path),
+        "--set",
+        "train.epochs=3",
+    ]
     before = CliRunner().invoke(cli, opts + ["status"])
     after = CliRunner().invoke(cli, ["status"] + opts)
     split = CliRunner().invoke(cli, opts[:4] + ["status"] + opts[4:])

@@ -14,7 +14,8 @@ def test_the_code_of_each_stage_is_reviewed_at_its_version(stage):
         f"the code of {stage} changed since its format version was last reviewed: if the "
         f"same config now gives other artifacts, bump VERSIONS[{stage!r}] in "
         f"pipelines/stages/plan.py; then set REVIEWED[{stage!r}] = ({VERSIONS[stage]}, {now!r}) "
-        "in pipelines/stages/code_versions.py")
+        "in pipelines/stages/code_versions.py"
+    )
 
 
 def test_every_listed_module_exists():

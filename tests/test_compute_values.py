@@ -25,15 +25,29 @@ def test_ttr_window_holds_the_way_round_and_the_task_stays_reachable(u_corridor)
     grid = value_grid(u_corridor, vcfg, group)
     assert grid.hi[1] >= 3.5  # a start-goal box plus margin would end at y = 1.05
     xy = np.stack(grid.xy_nodes(), axis=-1)
-    vf = solve_ttr(grid, u_corridor.is_free(xy), group["goal"], 0.1, cap=100.0,
-                   clearance=u_corridor.distance_to_obstacles(xy))
+    vf = solve_ttr(
+        grid,
+        u_corridor.is_free(xy),
+        group["goal"],
+        0.1,
+        cap=100.0,
+        clearance=u_corridor.distance_to_obstacles(xy),
+    )
     ttr = float(vf.interpolate(np.array([[0.75, 0.75, 0.0, np.pi / 2]]))[0])
     assert 6.0 / 0.55 < ttr < 30.0  # at least the 6 m way at top speed less the disturbance
 
 
 def test_goal_groups_share_one_unit_and_reject_conflicting_goals():
-    tasks = [{"task_id": f"b-{i}", "building": "b", "start": [i, 0.0, 0.0], "goal": [5.0, 5.0],
-              "goal_id": "b-g0"} for i in range(3)]
+    tasks = [
+        {
+            "task_id": f"b-{i}",
+            "building": "b",
+            "start": [i, 0.0, 0.0],
+            "goal": [5.0, 5.0],
+            "goal_id": "b-g0",
+        }
+        for i in range(3)
+    ]
     tasks.append({"task_id": "b-3", "building": "b", "start": [1.0, 1.0, 0.0], "goal": [2.0, 2.0]})
     groups = goal_groups(tasks)
     assert list(groups) == ["ttr-b-g0", "ttr-b-3"]
@@ -44,14 +58,20 @@ def test_goal_groups_share_one_unit_and_reject_conflicting_goals():
 
 
 def test_unreachable_tasks_are_flagged_not_dropped():
-    tasks = [{"task_id": "a", "building": "b", "start": [0, 0, 0], "goal": [1, 1]},
-             {"task_id": "c", "building": "b", "start": [0, 0, 0], "goal": [2, 2]}]
-    results = {"ttr-a": {"start_ttr": {"a": 7.5}, "cap": 50.0},
-               "ttr-c": {"start_ttr": {"c": 50.0}, "cap": 50.0}}
+    tasks = [
+        {"task_id": "a", "building": "b", "start": [0, 0, 0], "goal": [1, 1]},
+        {"task_id": "c", "building": "b", "start": [0, 0, 0], "goal": [2, 2]},
+    ]
+    results = {
+        "ttr-a": {"start_ttr": {"a": 7.5}, "cap": 50.0},
+        "ttr-c": {"start_ttr": {"c": 50.0}, "cap": 50.0},
+    }
     flagged, unreachable = _reachable(tasks, results)
     assert [t["task_id"] for t in flagged] == ["a", "c"]
     assert [t["reachable"] for t in flagged] == [True, False]
-    assert [t["task_id"] for t in unreachable] == ["c"] and "unreachable" in unreachable[0]["reason"]
+    assert [t["task_id"] for t in unreachable] == ["c"] and "unreachable" in unreachable[0][
+        "reason"
+    ]
 
 
 def test_a_value_map_too_large_for_memory_is_refused_before_allocation(u_corridor):
@@ -64,6 +84,9 @@ def test_a_value_map_too_large_for_memory_is_refused_before_allocation(u_corrido
     building = SimpleNamespace(name="u", map=u_corridor)
     nodes = 81 * 81 * 7 * 16  # 4 x 4 m at 0.05 m
     check_memory(cfg, [("train", building)], workers=2, available=2 * nodes * BYTES_PER_NODE)
-    with pytest.raises(ConfigError, match=r"big.yaml: building u: its TTC value map has "
-                                          r"81 x 81 x 7 x 16 nodes, .* on 2 workers"):
+    with pytest.raises(
+        ConfigError,
+        match=r"big.yaml: building u: its TTC value map has "
+        r"81 x 81 x 7 x 16 nodes, .* on 2 workers",
+    ):
         check_memory(cfg, [("train", building)], workers=2, available=nodes * BYTES_PER_NODE)

@@ -39,7 +39,9 @@ def test_features_match_the_layout():
     assert FEATURES["controls"].shape == ("K", 2) and FEATURES["episode"].dtype == "int64"
     assert FEATURES["step"].dtype == "int32" and FEATURES["state"].shape == (4,)
     for feat in FEATURES.values():  # one dimension name per axis, "sample" first
-        assert len(feat.dimension_names) == 1 + len(feat.shape) and feat.dimension_names[0] == "sample"
+        assert (
+            len(feat.dimension_names) == 1 + len(feat.shape) and feat.dimension_names[0] == "sample"
+        )
         if feat.component_units:
             assert len(feat.component_units) == len(feat.components) == feat.shape[-1]
     dims = [d for f in FEATURES.values() for d in f.dims]

@@ -25,18 +25,30 @@ def keys(tmp_path, *overrides) -> dict:
 
 # (override, the first stage whose output it changes): that stage and every later one get new keys
 FLIPS = [
-    ("robot.v_max=0.5", "compute-values"), ("robot.radius=0.2", "compute-values"),
-    ("robot.disturbance_xy=0.04", "compute-values"), ("buildings.resolution=0.1", "compute-values"),
-    ("tasks.seed=1", "compute-values"), ("tasks.max_geodesic=3.5", "compute-values"),
-    ("values.phi_cells=8", "compute-values"), ("values.cap=50", "compute-values"),
+    ("robot.v_max=0.5", "compute-values"),
+    ("robot.radius=0.2", "compute-values"),
+    ("robot.disturbance_xy=0.04", "compute-values"),
+    ("buildings.resolution=0.1", "compute-values"),
+    ("tasks.seed=1", "compute-values"),
+    ("tasks.max_geodesic=3.5", "compute-values"),
+    ("values.phi_cells=8", "compute-values"),
+    ("values.cap=50", "compute-values"),
     ("values.ttc_resample=false", "compute-values"),
-    ("generate.alpha=10", "generate"), ("generate.replan_s=1.0", "generate"),
-    ("generate.horizon_s=5.0", "generate"), ("generate.goal_radius=0.4", "generate"),
-    ("generate.episode_s=25", "generate"), ("generate.seed=3", "generate"),
-    ("generate.keep_failures=false", "generate"), ("camera.fov_deg=80", "generate"),
-    ("train.epochs=2", "train"), ("train.lr=0.001", "train"), ("train.seed=1", "train"),
-    ("train.split_by=building", "train"), ("train.batch_size=16", "train"),
-    ("evaluate.replan_hz=2.0", "evaluate"), ("evaluate.episode_s=15", "evaluate"),
+    ("generate.alpha=10", "generate"),
+    ("generate.replan_s=1.0", "generate"),
+    ("generate.horizon_s=5.0", "generate"),
+    ("generate.goal_radius=0.4", "generate"),
+    ("generate.episode_s=25", "generate"),
+    ("generate.seed=3", "generate"),
+    ("generate.keep_failures=false", "generate"),
+    ("camera.fov_deg=80", "generate"),
+    ("train.epochs=2", "train"),
+    ("train.lr=0.001", "train"),
+    ("train.seed=1", "train"),
+    ("train.split_by=building", "train"),
+    ("train.batch_size=16", "train"),
+    ("evaluate.replan_hz=2.0", "evaluate"),
+    ("evaluate.episode_s=15", "evaluate"),
     ("evaluate.train_tasks=2", "evaluate"),
 ]
 
@@ -51,9 +63,9 @@ def test_a_setting_changes_the_keys_of_its_stage_and_after_only(tmp_path, overri
             assert set(flipped[stage]).isdisjoint(base[stage]), (override, stage)
 
 
-@pytest.mark.parametrize("override", ["generate.alpha=10", "generate.goal_radius=0.4",
-                                      "generate.horizon_s=5.0"])
+@pytest.mark.parametrize(
+    "override", ["generate.alpha=10", "generate.goal_radius=0.4", "generate.horizon_s=5.0"]
+)
 def test_an_expert_only_evaluation_follows_the_expert_settings(tmp_path, override):
     only = ["evaluate.agents=[expert-reachability]", "train.heads=[]"]
     assert keys(tmp_path, *only)["evaluate"] != keys(tmp_path, *only, override)["evaluate"]
-

@@ -19,8 +19,17 @@ STAGES = ("compute-values", "generate", "train", "evaluate")
 
 def reachnav(workspace, *args, check=True, **kwargs):
     """Run the CLI in a fresh process, as a user would."""
-    cmd = [sys.executable, "-m", "reachnav_cli.main", "--config", str(TINY), "--workspace",
-           str(workspace), "--quiet", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "reachnav_cli.main",
+        "--config",
+        str(TINY),
+        "--workspace",
+        str(workspace),
+        "--quiet",
+        *args,
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kwargs)
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
@@ -34,23 +43,28 @@ def array_digests(root: Path) -> dict:
         node = zarr.open(str(meta.parent), mode="r")
         if isinstance(node, zarr.Array):
             out[str(meta.parent.relative_to(root))] = hashlib.sha256(
-                np.ascontiguousarray(node[...]).tobytes()).hexdigest()
+                np.ascontiguousarray(node[...]).tobytes()
+            ).hexdigest()
     return out
 
 
 def unit_digests(root: Path) -> dict:
     """The unit digests that the manifests of a stage folder record, by artifact and unit."""
-    return {f"{m.parent.name}/{name}": unit["digest"]
-            for m in sorted(root.glob("*/manifest.json"))
-            for name, unit in json.loads(m.read_text())["units"].items()}
+    return {
+        f"{m.parent.name}/{name}": unit["digest"]
+        for m in sorted(root.glob("*/manifest.json"))
+        for name, unit in json.loads(m.read_text())["units"].items()
+    }
 
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """A workspace where the whole pipeline ran once, stage by stage."""
     ws = tmp_path_factory.mktemp("ws")
-    outputs = {stage: reachnav(ws, "--workers", "2" if stage != "train" else "1", stage).stdout
-               for stage in STAGES}
+    outputs = {
+        stage: reachnav(ws, "--workers", "2" if stage != "train" else "1", stage).stdout
+        for stage in STAGES
+    }
     return ws, outputs
 
 
@@ -63,10 +77,14 @@ def test_all_stages_produce_their_artifacts(finished):
             manifest = json.loads((key / "manifest.json").read_text())
             assert manifest["stage"] == stage and manifest["config"]["camera"]["width"] == 32
     values = next((ws / "compute-values").iterdir())
-    assert any(values.glob("units/ttc-*/values.zarr")) and any(values.glob("units/ttr-*/values.zarr"))
+    assert any(values.glob("units/ttc-*/values.zarr")) and any(
+        values.glob("units/ttr-*/values.zarr")
+    )
     for data in (p for p in (ws / "generate").iterdir() if p.is_dir()):
         episodes = [json.loads(line) for line in (data / "episodes.jsonl").read_text().splitlines()]
-        assert episodes and all(e["outcome"] in ("success", "collision", "timeout") for e in episodes)
+        assert episodes and all(
+            e["outcome"] in ("success", "collision", "timeout") for e in episodes
+        )
     assert "experts side by side" in outputs["generate"]
     assert len(list((ws / "generate").glob("compare-*.png"))) == 1
     for model in (ws / "train").iterdir():
@@ -83,8 +101,11 @@ def test_all_stages_produce_their_artifacts(finished):
 
 def snapshot(root: Path) -> dict:
     """Every file under root (locks aside) with its modification time and size."""
-    return {str(p.relative_to(root)): (p.stat().st_mtime_ns, p.stat().st_size)
-            for p in root.rglob("*") if p.is_file() and ".locks" not in p.parts}
+    return {
+        str(p.relative_to(root)): (p.stat().st_mtime_ns, p.stat().st_size)
+        for p in root.rglob("*")
+        if p.is_file() and ".locks" not in p.parts
+    }
 
 
 def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
@@ -104,8 +125,19 @@ def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
 
 def kill_when(workspace, stage, ready, sig):
     """Start a stage, send it a signal once `ready()` holds, return its exit code."""
-    cmd = [sys.executable, "-m", "reachnav_cli.main", "--config", str(TINY), "--workspace",
-           str(workspace), "--quiet", "--workers", "1", stage]
+    cmd = [
+        sys.executable,
+        "-m",
+        "reachnav_cli.main",
+        "--config",
+        str(TINY),
+        "--workspace",
+        str(workspace),
+        "--quiet",
+        "--workers",
+        "1",
+        stage,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 300
     while not ready() and proc.poll() is None and time.monotonic() < deadline:
@@ -117,8 +149,9 @@ def kill_when(workspace, stage, ready, sig):
 
 def committed(workspace, stage):
     """How many units of a stage are committed."""
-    return lambda: len([p for p in (workspace / stage).glob("*/units/*")
-                        if not p.name.endswith(".partial")])
+    return lambda: len(
+        [p for p in (workspace / stage).glob("*/units/*") if not p.name.endswith(".partial")]
+    )
 
 
 def test_killed_stages_resume_to_identical_artifacts(finished, tmp_path):
@@ -134,8 +167,9 @@ def test_killed_stages_resume_to_identical_artifacts(finished, tmp_path):
 
 def test_sigterm_stops_with_an_error_and_marks_nothing_done(tmp_path):
     ws = tmp_path / "ws"
-    code = kill_when(ws, "compute-values", lambda: committed(ws, "compute-values")() >= 1,
-                     signal.SIGTERM)
+    code = kill_when(
+        ws, "compute-values", lambda: committed(ws, "compute-values")() >= 1, signal.SIGTERM
+    )
     assert code == 130
     assert not list((ws / "compute-values").glob("*/manifest.json"))
     reachnav(ws, "--workers", "1", "compute-values")
@@ -148,7 +182,9 @@ def test_a_damaged_shard_is_redone(finished, tmp_path):
     ws = tmp_path / "ws"
     shutil.copytree(finished[0], ws)
     data = next(p for p in (ws / "generate").iterdir() if p.is_dir())
-    chunk = next(p for p in sorted((data / "units").rglob("*")) if p.is_file() and "image" in p.parts)
+    chunk = next(
+        p for p in sorted((data / "units").rglob("*")) if p.is_file() and "image" in p.parts
+    )
     chunk.write_bytes(chunk.read_bytes()[:5])  # a truncated chunk
     verify = reachnav(ws, "verify", check=False)
     assert verify.returncode != 0 and "DAMAGED" in verify.stdout
@@ -163,42 +199,55 @@ def test_a_damaged_shard_is_redone(finished, tmp_path):
 def test_bad_input_is_one_clear_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("train: {epoch: 3}\n")
-    proc = subprocess.run([sys.executable, "-m", "reachnav_cli.main", "--config", str(bad), "status"],
-                          capture_output=True, text=True, env={**os.environ})
+    proc = subprocess.run(
+        [sys.executable, "-m", "reachnav_cli.main", "--config", str(bad), "status"],
+        capture_output=True,
+        text=True,
+        env={**os.environ},
+    )
     assert proc.returncode == 2
-    assert proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch " \
-        "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, " \
+    assert (
+        proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch "
+        "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, "
         "epochs, augment_prob, val_fraction, split_by, seed)"
+    )
 
 
 def test_no_training_building_is_named_as_the_cause(tmp_path):
     proc = reachnav(tmp_path, "--set", "buildings.train=[]", "generate", check=False)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == (f"reachnav: error: {TINY}: buildings.train is empty: generate "
-                                   "drives the experts in the training buildings")
+    assert proc.stderr.strip() == (
+        f"reachnav: error: {TINY}: buildings.train is empty: generate "
+        "drives the experts in the training buildings"
+    )
 
 
 def test_a_dask_cluster_makes_the_same_artifacts(finished, tmp_path):
     from distributed import LocalCluster
 
     ws = tmp_path / "ws"
-    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         for stage in ("compute-values", "generate"):
             reachnav(ws, stage, "--scheduler", cluster.scheduler_address)
             assert array_digests(ws / stage) == array_digests(finished[0] / stage)
             # the digests in the manifests cover content only: no timing tells the runs apart
             assert unit_digests(ws / stage) == unit_digests(finished[0] / stage)
     assert sorted(p.name for p in (ws / "generate").iterdir() if p.is_dir()) == sorted(
-        p.name for p in (finished[0] / "generate").iterdir() if p.is_dir())  # same keys
+        p.name for p in (finished[0] / "generate").iterdir() if p.is_dir()
+    )  # same keys
 
 
 def test_a_model_of_the_wrong_kind_or_format_fails_clearly(finished, tmp_path):
     from pipelines.stages.evaluate import load_model
     from pipelines.store import StoreError
 
-    models = {json.loads((p / "manifest.json").read_text())["head"]: p / "model.pt"
-              for p in (finished[0] / "train").iterdir() if p.is_dir()}
+    models = {
+        json.loads((p / "manifest.json").read_text())["head"]: p / "model.pt"
+        for p in (finished[0] / "train").iterdir()
+        if p.is_dir()
+    }
     with pytest.raises(StoreError, match="a wayptnav model, but the agent needs a e2e model"):
         load_model(str(models["wayptnav"]), "e2e")
     bogus = tmp_path / "model.pt"
@@ -216,13 +265,20 @@ def test_an_unwritable_workspace_is_one_clear_line(tmp_path):
     assert len(proc.stderr.splitlines()) == 1
 
 
-@pytest.mark.parametrize("tasks, needle", [
-    ([{"building": "procedural-1", "start": [1.0, 1.0, 0.0]}], "task 0: missing field 'goal'"),
-    ([{"building": "nowhere", "start": [1.0, 1.0, 0.0], "goal": [2.0, 2.0]}],
-     "unknown building 'nowhere'"),
-    ([{"building": "procedural-1", "start": [1.2, 1.2, 0.0], "goal": [0.02, 0.02]}],
-     "task procedural-1-0000: goal"),
-])
+@pytest.mark.parametrize(
+    "tasks, needle",
+    [
+        ([{"building": "procedural-1", "start": [1.0, 1.0, 0.0]}], "task 0: missing field 'goal'"),
+        (
+            [{"building": "nowhere", "start": [1.0, 1.0, 0.0], "goal": [2.0, 2.0]}],
+            "unknown building 'nowhere'",
+        ),
+        (
+            [{"building": "procedural-1", "start": [1.2, 1.2, 0.0], "goal": [0.02, 0.02]}],
+            "task procedural-1-0000: goal",
+        ),
+    ],
+)
 def test_a_bad_task_file_names_the_task(tmp_path, tasks, needle):
     path = tmp_path / "tasks.json"
     path.write_text(json.dumps(tasks))
@@ -233,12 +289,16 @@ def test_a_bad_task_file_names_the_task(tmp_path, tasks, needle):
 
 def test_split_by_building_and_training_tasks(tmp_path):
     room = "width_m: 6, height_m: 5, corridor: false, min_room_m: 2.5"
-    sets = {"buildings.train": f"[{{procedural: {{seed: 1, {room}}}}}, "
-                               f"{{procedural: {{seed: 3, {room}}}}}]",
-            "train.split_by": "building", "train.heads": "[wayptnav]",
-            "generate.experts": "[reachability]", "evaluate.sweep_hz": "[]",
-            "evaluate.agents": "[wayptnav-reachability, expert-reachability]",
-            "evaluate.train_tasks": "3"}
+    sets = {
+        "buildings.train": f"[{{procedural: {{seed: 1, {room}}}}}, "
+        f"{{procedural: {{seed: 3, {room}}}}}]",
+        "train.split_by": "building",
+        "train.heads": "[wayptnav]",
+        "generate.experts": "[reachability]",
+        "evaluate.sweep_hz": "[]",
+        "evaluate.agents": "[wayptnav-reachability, expert-reachability]",
+        "evaluate.train_tasks": "3",
+    }
     args = [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
     reachnav(tmp_path, *args, "--workers", "2", "run")
     model = json.loads(next((tmp_path / "train").glob("*/manifest.json")).read_text())
@@ -247,7 +307,9 @@ def test_split_by_building_and_training_tasks(tmp_path):
     data_manifest = next((tmp_path / "generate").glob("*/manifest.json"))
     data = json.loads(data_manifest.read_text())
     val = {s["path"] for s in data["shards"] if s["buildings"] == ["procedural-3"] and s["samples"]}
-    assert {Path(p).relative_to(data_manifest.parent).as_posix() for p in split["val_shards"]} == val
+    assert {
+        Path(p).relative_to(data_manifest.parent).as_posix() for p in split["val_shards"]
+    } == val
     assert summary["val_samples"] == sum(s["samples"] for s in data["shards"] if s["path"] in val)
     assert summary["train_samples"] + summary["val_samples"] == data["samples"]
     metrics = json.loads(next((tmp_path / "evaluate").glob("*/metrics.json")).read_text())
@@ -255,7 +317,10 @@ def test_split_by_building_and_training_tasks(tmp_path):
     assert on_train["meta"]["tasks"] == 3 and on_train["meta"]["split"] == "train"
     ids = {e["task_id"] for e in on_train["episodes"]["WayPtNav-ReachabilityCost"]}
     assert {i.rsplit("-", 1)[0] for i in ids} == {"procedural-1", "procedural-3"}
-    assert "Closed loop on training tasks" in next((tmp_path / "evaluate").glob("*/report.md")).read_text()
+    assert (
+        "Closed loop on training tasks"
+        in next((tmp_path / "evaluate").glob("*/report.md")).read_text()
+    )
 
 
 def test_another_cap_works_end_to_end(tmp_path):

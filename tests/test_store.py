@@ -14,11 +14,14 @@ from pipelines.store import Store, StoreError, stage_key
 def test_key_follows_semantics_not_workers():
     base = {"alpha": 30.0, "experts": ["reachability"]}
     assert stage_key("generate", base, {"values": "abc"}, 1) == stage_key(
-        "generate", dict(reversed(list(base.items()))), {"values": "abc"}, 1)
+        "generate", dict(reversed(list(base.items()))), {"values": "abc"}, 1
+    )
     assert stage_key("generate", {**base, "alpha": 10.0}, {"values": "abc"}, 1) != stage_key(
-        "generate", base, {"values": "abc"}, 1)
+        "generate", base, {"values": "abc"}, 1
+    )
     assert stage_key("generate", base, {"values": "abd"}, 1) != stage_key(
-        "generate", base, {"values": "abc"}, 1)
+        "generate", base, {"values": "abc"}, 1
+    )
     assert stage_key("generate", base, {}, 2) != stage_key("generate", base, {}, 1)
 
 
@@ -134,8 +137,10 @@ def test_force_waits_for_no_one_and_deletes_nothing_another_process_holds(tmp_pa
 
 # issue 13: nothing escapes the workspace; a damaged manifest is not "done"
 
-@pytest.mark.parametrize("name", ["../../../../x", "a/b", "..", ".", "", ".hidden", "a/../b",
-                                  "x..y", "/abs", "a\\b"])
+
+@pytest.mark.parametrize(
+    "name", ["../../../../x", "a/b", "..", ".", "", ".hidden", "a/../b", "x..y", "/abs", "a\\b"]
+)
 def test_unit_names_with_separators_or_dotdot_are_refused(tmp_path, name):
     art = Store(tmp_path / "ws").artifact("generate", {"a": 1}, {}, 1)
     with pytest.raises(StoreError, match="unit name"):
@@ -176,8 +181,11 @@ def test_a_damaged_manifest_is_not_done(tmp_path, damage):
     with art.lock():
         art.write_manifest({"units": {}}, {"train": {}}, {})
     text = art.manifest_path.read_bytes()
-    art.manifest_path.write_bytes({"half": text[: len(text) // 2], "empty": b"", "list": b"[1]",
-                                   "binary": b"\xff\xfe\x00"}[damage])
+    art.manifest_path.write_bytes(
+        {"half": text[: len(text) // 2], "empty": b"", "list": b"[1]", "binary": b"\xff\xfe\x00"}[
+            damage
+        ]
+    )
     assert not art.done and store.state(art) == "damaged"
     assert str(art.manifest_path) in art.damage
     with pytest.raises(StoreError) as err:

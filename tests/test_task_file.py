@@ -20,16 +20,19 @@ def _task(**fields):
     return {"building": "b", "start": [1, 1, 0], "goal": [2, 2], **fields}
 
 
-@pytest.mark.parametrize("tasks, needle", [
-    ([_task(task_id="../../../../x")], "task 0: task_id: '../../../../x' is not a valid name"),
-    ([_task(task_id="a/b")], "task 0: task_id: 'a/b' is not a valid name"),
-    ([_task(task_id=".x")], "task 0: task_id: '.x' is not a valid name"),
-    ([_task(task_id=None)], "task 0: task_id: None is not a valid name"),
-    ([_task(task_id="a", goal_id="../../g")], "task 0: goal_id: '../../g' is not a valid name"),
-    ([_task(task_id="a"), _task(task_id="a")], "task 1: task_id 'a' is already used by task 0"),
-    ([_task(), _task(task_id="b-0000")], "task 1: task_id 'b-0000' is already used by task 0"),
-    (["oops"], "task 0: expected an object"),
-])
+@pytest.mark.parametrize(
+    "tasks, needle",
+    [
+        ([_task(task_id="../../../../x")], "task 0: task_id: '../../../../x' is not a valid name"),
+        ([_task(task_id="a/b")], "task 0: task_id: 'a/b' is not a valid name"),
+        ([_task(task_id=".x")], "task 0: task_id: '.x' is not a valid name"),
+        ([_task(task_id=None)], "task 0: task_id: None is not a valid name"),
+        ([_task(task_id="a", goal_id="../../g")], "task 0: goal_id: '../../g' is not a valid name"),
+        ([_task(task_id="a"), _task(task_id="a")], "task 1: task_id 'a' is already used by task 0"),
+        ([_task(), _task(task_id="b-0000")], "task 1: task_id 'b-0000' is already used by task 0"),
+        (["oops"], "task 0: expected an object"),
+    ],
+)
 def test_bad_task_ids_name_the_file_field_and_value(tmp_path, tasks, needle):
     path = _file(tmp_path, tasks)
     with pytest.raises(ConfigError) as err:

@@ -21,13 +21,15 @@ def _alive(pid: int) -> bool:
 
 def _start_stage(tmp_path) -> tuple[subprocess.Popen, list[int]]:
     """A stage process running 6 slow units on 2 workers, once both workers have started one."""
-    (tmp_path / "slow.py").write_text(textwrap.dedent("""
+    (tmp_path / "slow.py").write_text(
+        textwrap.dedent("""
         import os, time
         def unit(out, marker):
             with open(marker, "a") as fh:
                 fh.write(f"{os.getpid()}\\n")
             time.sleep(120)
-    """))
+    """)
+    )
     script = textwrap.dedent(f"""
         import signal, sys
         sys.path.insert(0, {str(tmp_path)!r})

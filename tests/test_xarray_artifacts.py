@@ -98,12 +98,23 @@ def test_a_format_1_value_map_still_reads(tmp_path):
     """A bare array with the metadata in its attributes, as compute-values wrote it before."""
     vf = tiny_value_function()
     path = tmp_path / "values.zarr"
-    arr = zarr.create_array(str(path), shape=vf.values.shape, dtype="float32",
-                            chunks=vf.values.shape[:2] + (1, vf.values.shape[3]))
+    arr = zarr.create_array(
+        str(path),
+        shape=vf.values.shape,
+        dtype="float32",
+        chunks=vf.values.shape[:2] + (1, vf.values.shape[3]),
+    )
     arr[...] = vf.values
-    arr.attrs.update({"units": "s", "axes": list(AXES), "origin": list(vf.grid.lo),
-                      "spacing": [float(h) for h in vf.grid.spacing],
-                      "shape": list(vf.values.shape), "cap": CAP})
+    arr.attrs.update(
+        {
+            "units": "s",
+            "axes": list(AXES),
+            "origin": list(vf.grid.lo),
+            "spacing": [float(h) for h in vf.grid.spacing],
+            "shape": list(vf.values.shape),
+            "cap": CAP,
+        }
+    )
     back = read_value_map(path)
     np.testing.assert_array_equal(back.values, vf.values)
     np.testing.assert_allclose(back.grid.hi, vf.grid.hi, rtol=0, atol=1e-12)
@@ -140,11 +151,15 @@ def test_shard_opens_in_xarray_with_named_dimensions_and_units(tmp_path):
     for name, arr in cols.items():
         np.testing.assert_array_equal(ds[name].values, arr)
         assert ds[name].dtype == arr.dtype
-    np.testing.assert_array_equal(ds["waypoint"].isel(sample=[7, 2]).values, cols["waypoint"][[7, 2]])
+    np.testing.assert_array_equal(
+        ds["waypoint"].isel(sample=[7, 2]).values, cols["waypoint"][[7, 2]]
+    )
     assert ds["goal"].attrs["units"] == "m"
     assert ds["speed"].attrs["component_units"] == ["m/s", "rad/s"]
     assert ds["state"].attrs["components"] == ["x", "y", "v", "phi"]
-    assert ds.attrs["buildings"] == ["area1"] and ds.attrs["units"]["goal"] == FEATURES["goal"].units
+    assert (
+        ds.attrs["buildings"] == ["area1"] and ds.attrs["units"]["goal"] == FEATURES["goal"].units
+    )
     for name, arr in all_arrays(path):
         assert arr.metadata.dimension_names == tuple(FEATURES[name].dimension_names)
         assert len(arr.metadata.dimension_names) == arr.ndim

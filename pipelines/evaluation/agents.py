@@ -23,9 +23,11 @@ class NetworkAgent:
         image = self.renderer.render(state[0], state[1], state[3])
         goal = to_robot_frame(state[None], goal_xy)[0]
         with torch.no_grad():
-            out = self.model.predict(torch.from_numpy(image[None]),
-                                     torch.tensor(goal[None], dtype=torch.float32),
-                                     torch.tensor([[state[2], self._w]], dtype=torch.float32))
+            out = self.model.predict(
+                torch.from_numpy(image[None]),
+                torch.tensor(goal[None], dtype=torch.float32),
+                torch.tensor([[state[2], self._w]], dtype=torch.float32),
+            )
         return out[0].cpu().numpy().astype(np.float64)
 
     def _remember(self, plan: Plan) -> Plan:

@@ -68,8 +68,10 @@ def _states(episode: Mapping) -> np.ndarray:
     states = np.asarray(_field(episode, "states"), dtype=float)
     if states.ndim != 2 or states.shape[1] != 4 or len(states) == 0:
         task = episode["task"].get("task_id", "?")
-        raise ValueError(f"episode of task {task}: 'states' must be (T + 1, 4) [x, y, v, phi], "
-                         f"got shape {states.shape}")
+        raise ValueError(
+            f"episode of task {task}: 'states' must be (T + 1, 4) [x, y, v, phi], "
+            f"got shape {states.shape}"
+        )
     return states
 
 
@@ -83,8 +85,9 @@ def episode_metrics(episode: Mapping, dt: float = DT, path_stride: int | None = 
     task = _field(episode, "task")
     outcome = _field(episode, "outcome")
     if outcome not in OUTCOMES:
-        raise ValueError(f"episode of task {task.get('task_id')}: outcome {outcome!r} not in "
-                         f"{OUTCOMES}")
+        raise ValueError(
+            f"episode of task {task.get('task_id')}: outcome {outcome!r} not in {OUTCOMES}"
+        )
     states = _states(episode)
     record = {
         "task_id": task["task_id"],
@@ -135,8 +138,12 @@ def _outcome_pct(records: Sequence[dict]) -> dict:
     n = len(records)
     counts = {o: sum(r["outcome"] == o for r in records) for o in OUTCOMES}
     pct = {f"{o}_pct": (100.0 * counts[o] / n if n else None) for o in OUTCOMES}
-    return {"n_episodes": n, **pct, "n_success": counts["success"],
-            "success_ci95_pct": wilson_pct(counts["success"], n)}
+    return {
+        "n_episodes": n,
+        **pct,
+        "n_success": counts["success"],
+        "success_ci95_pct": wilson_pct(counts["success"], n),
+    }
 
 
 def network_agents(agents: Sequence[str]) -> list[str]:
@@ -145,8 +152,9 @@ def network_agents(agents: Sequence[str]) -> list[str]:
     return nets or list(agents)
 
 
-def common_successes(tables: Mapping[str, Mapping[str, dict]],
-                     agents: Sequence[str] | None = None) -> list[str]:
+def common_successes(
+    tables: Mapping[str, Mapping[str, dict]], agents: Sequence[str] | None = None
+) -> list[str]:
     """Task ids (str) that every one of agents (default: every agent in tables) solved, sorted."""
     names = list(tables) if agents is None else list(agents)
     sets = [{k for k, r in tables[a].items() if r["outcome"] == "success"} for a in names]
@@ -157,8 +165,12 @@ def _success_bin(table: Mapping[str, dict], keys: Sequence[str]) -> dict:
     """Success percent, task count, successes and interval over the tasks keys."""
     n = len(keys)
     wins = sum(table[k]["outcome"] == "success" for k in keys)
-    return {"success_pct": 100.0 * wins / n if n else None, "n": n, "n_success": wins,
-            "ci95_pct": wilson_pct(wins, n)}
+    return {
+        "success_pct": 100.0 * wins / n if n else None,
+        "n": n,
+        "n_success": wins,
+        "ci95_pct": wilson_pct(wins, n),
+    }
 
 
 def _by_difficulty(table: Mapping[str, dict], difficulty: Mapping[str, str | None]) -> dict:
@@ -175,14 +187,22 @@ def _pair_counts(ref: Mapping[str, dict], other: Mapping[str, dict], keys: Seque
     both = sum(r and o for r, o in won)
     ref_only = sum(r and not o for r, o in won)
     other_only = sum(o and not r for r, o in won)
-    return {"n_tasks": n, "both": both, "reference_only": ref_only, "other_only": other_only,
-            "neither": n - both - ref_only - other_only,
-            "difference_pct": 100.0 * (ref_only - other_only) / n if n else None,
-            "p_value": mcnemar_exact(ref_only, other_only)}
+    return {
+        "n_tasks": n,
+        "both": both,
+        "reference_only": ref_only,
+        "other_only": other_only,
+        "neither": n - both - ref_only - other_only,
+        "difference_pct": 100.0 * (ref_only - other_only) / n if n else None,
+        "p_value": mcnemar_exact(ref_only, other_only),
+    }
 
 
-def paired(tables: Mapping[str, Mapping[str, dict]], difficulty: Mapping[str, str | None],
-           reference: str = REACHABILITY) -> dict | None:
+def paired(
+    tables: Mapping[str, Mapping[str, dict]],
+    difficulty: Mapping[str, str | None],
+    reference: str = REACHABILITY,
+) -> dict | None:
     """reference against each other agent on the tasks both ran, overall and per bin; or None."""
     if reference not in tables:
         return None
@@ -193,24 +213,32 @@ def paired(tables: Mapping[str, Mapping[str, dict]], difficulty: Mapping[str, st
             continue
         keys = sorted(set(ref) & set(table))
         row = _pair_counts(ref, table, keys)
-        row["by_difficulty"] = {b: _pair_counts(ref, table, [k for k in keys
-                                                             if difficulty.get(k) == b])
-                                for b in BINS}
+        row["by_difficulty"] = {
+            b: _pair_counts(ref, table, [k for k in keys if difficulty.get(k) == b]) for b in BINS
+        }
         row["by_difficulty"]["unbinned"] = sum(difficulty.get(k) is None for k in keys)
         against[agent] = row
-    return {"reference": reference, "test": "exact two-sided McNemar (binomial, p = 0.5)",
-            "against": against}
+    return {
+        "reference": reference,
+        "test": "exact two-sided McNemar (binomial, p = 0.5)",
+        "against": against,
+    }
 
 
 def _records(results: Mapping[str, Sequence[Mapping]], dt: float) -> dict[str, list[dict]]:
     """Episode dicts or already computed records, as records."""
-    return {a: [e if "acceleration" in e else episode_metrics(e, dt) for e in eps]
-            for a, eps in results.items()}
+    return {
+        a: [e if "acceleration" in e else episode_metrics(e, dt) for e in eps]
+        for a, eps in results.items()
+    }
 
 
-def aggregate(results: Mapping[str, Sequence[Mapping]],
-              expert_difficulty: Mapping | None = None, dt: float = DT,
-              reference: str = REACHABILITY) -> dict:
+def aggregate(
+    results: Mapping[str, Sequence[Mapping]],
+    expert_difficulty: Mapping | None = None,
+    dt: float = DT,
+    reference: str = REACHABILITY,
+) -> dict:
     """Per-agent outcome rates with intervals, smoothness, success by bin, the paired comparison.
 
     results maps agent -> episode dicts or `episode_metrics` records; expert_difficulty maps
@@ -230,14 +258,19 @@ def aggregate(results: Mapping[str, Sequence[Mapping]],
             row[key] = _mean_std([table[t][key] for t in solved])
         row["by_difficulty"] = _by_difficulty(table, difficulty)
         agents[agent] = row
-    return {"common_success_tasks": len(common), "common_task_ids": common,
-            "common_success_agents": defining,
-            "success_interval": {"method": "wilson", "confidence": CONFIDENCE},
-            "agents": agents, "paired": paired(tables, difficulty, reference)}
+    return {
+        "common_success_tasks": len(common),
+        "common_task_ids": common,
+        "common_success_agents": defining,
+        "success_interval": {"method": "wilson", "confidence": CONFIDENCE},
+        "agents": agents,
+        "paired": paired(tables, difficulty, reference),
+    }
 
 
-def sweep(results_by_frequency: Mapping[float, Mapping[str, Sequence[Mapping]]],
-          dt: float = DT) -> dict:
+def sweep(
+    results_by_frequency: Mapping[float, Mapping[str, Sequence[Mapping]]], dt: float = DT
+) -> dict:
     """Success percent per agent at each replan frequency (None where an agent was not run)."""
     freqs = sorted(results_by_frequency, key=float)
     agents = list(dict.fromkeys(a for f in freqs for a in results_by_frequency[f]))
@@ -252,11 +285,15 @@ def sweep(results_by_frequency: Mapping[float, Mapping[str, Sequence[Mapping]]],
     return {"frequencies_hz": [float(f) for f in freqs], "agents": rows}
 
 
-def metrics_document(results: Mapping[str, Sequence[Mapping]],
-                     expert_difficulty: Mapping | None = None,
-                     results_by_frequency: Mapping | None = None,
-                     meta: Mapping | None = None, dt: float = DT, path_stride: int = 5,
-                     reference: str = REACHABILITY) -> dict:
+def metrics_document(
+    results: Mapping[str, Sequence[Mapping]],
+    expert_difficulty: Mapping | None = None,
+    results_by_frequency: Mapping | None = None,
+    meta: Mapping | None = None,
+    dt: float = DT,
+    path_stride: int = 5,
+    reference: str = REACHABILITY,
+) -> dict:
     """The metrics.json content: per-episode records, the aggregate, the optional sweep.
 
     reference: the agent the aggregate's `paired` section compares every other agent with.
@@ -282,6 +319,8 @@ def metrics_document(results: Mapping[str, Sequence[Mapping]],
 def check_document(doc: Mapping) -> Mapping:
     """Return doc if it is a metrics document of this format version, else raise ValueError."""
     if doc.get("format") != FORMAT or doc.get("version") != FORMAT_VERSION:
-        raise ValueError(f"not a {FORMAT} v{FORMAT_VERSION} document: format "
-                         f"{doc.get('format')!r}, version {doc.get('version')!r}")
+        raise ValueError(
+            f"not a {FORMAT} v{FORMAT_VERSION} document: format "
+            f"{doc.get('format')!r}, version {doc.get('version')!r}"
+        )
     return doc

@@ -13,22 +13,46 @@ E2E_REACHABILITY = "E2E-ReachabilityCost"
 E2E_HEURISTICS = "E2E-HeuristicsCost"
 
 # reachnav's agent names -> the paper's
-NAMES = {"wayptnav-reachability": REACHABILITY, "wayptnav-heuristic": HEURISTICS,
-         "wayptnav-reachability-nodstb": NO_DISTURBANCE, "e2e-reachability": E2E_REACHABILITY,
-         "e2e-heuristic": E2E_HEURISTICS}
+NAMES = {
+    "wayptnav-reachability": REACHABILITY,
+    "wayptnav-heuristic": HEURISTICS,
+    "wayptnav-reachability-nodstb": NO_DISTURBANCE,
+    "e2e-reachability": E2E_REACHABILITY,
+    "e2e-heuristic": E2E_HEURISTICS,
+}
 
 # Table 1: 200 test tasks, replan at 4 Hz; (mean, std) over the tasks every method solved.
 TABLE1 = {
-    REACHABILITY: {"success_pct": 63.82, "time_s": (21.00, 8.00), "acceleration": (0.06, 0.01),
-                   "jerk": (0.94, 0.13)},
-    HEURISTICS: {"success_pct": 52.26, "time_s": (18.82, 5.66), "acceleration": (0.07, 0.02),
-                 "jerk": (1.06, 0.15)},
-    NO_DISTURBANCE: {"success_pct": 49.24, "time_s": (16.19, 4.8), "acceleration": (0.07, 0.01),
-                     "jerk": (0.98, 0.16)},
-    E2E_REACHABILITY: {"success_pct": 8.04, "time_s": (19.55, 4.72), "acceleration": (0.07, 0.01),
-                       "jerk": (2.16, 0.30)},
-    E2E_HEURISTICS: {"success_pct": 31.66, "time_s": (25.56, 9.85), "acceleration": (0.26, 0.06),
-                     "jerk": (9.06, 1.94)},
+    REACHABILITY: {
+        "success_pct": 63.82,
+        "time_s": (21.00, 8.00),
+        "acceleration": (0.06, 0.01),
+        "jerk": (0.94, 0.13),
+    },
+    HEURISTICS: {
+        "success_pct": 52.26,
+        "time_s": (18.82, 5.66),
+        "acceleration": (0.07, 0.02),
+        "jerk": (1.06, 0.15),
+    },
+    NO_DISTURBANCE: {
+        "success_pct": 49.24,
+        "time_s": (16.19, 4.8),
+        "acceleration": (0.07, 0.01),
+        "jerk": (0.98, 0.16),
+    },
+    E2E_REACHABILITY: {
+        "success_pct": 8.04,
+        "time_s": (19.55, 4.72),
+        "acceleration": (0.07, 0.01),
+        "jerk": (2.16, 0.30),
+    },
+    E2E_HEURISTICS: {
+        "success_pct": 31.66,
+        "time_s": (25.56, 9.85),
+        "acceleration": (0.26, 0.06),
+        "jerk": (9.06, 1.94),
+    },
 }
 
 TABLE1_TASKS = 200

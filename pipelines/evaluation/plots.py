@@ -45,11 +45,18 @@ def plot_success_by_difficulty(doc: Mapping, path) -> Path:
         pos = x - 0.4 + (i + 0.5) * width
         bins = rows[agent]["by_difficulty"]
         ours = [bins[b]["success_pct"] for b in BINS]
-        ax.bar(pos, [np.nan if v is None else v for v in ours], width, color=colors[agent],
-               label=agent)
+        ax.bar(
+            pos, [np.nan if v is None else v for v in ours], width, color=colors[agent], label=agent
+        )
         if agent in paper.DIFFICULTY_SUCCESS_PCT:
-            ax.plot(pos, [paper.DIFFICULTY_SUCCESS_PCT[agent][b] for b in BINS], "D",
-                    color="black", mfc="white", ms=6)
+            ax.plot(
+                pos,
+                [paper.DIFFICULTY_SUCCESS_PCT[agent][b] for b in BINS],
+                "D",
+                color="black",
+                mfc="white",
+                ms=6,
+            )
     ax.plot([], [], "D", color="black", mfc="white", label="paper")
     counts = [sum(v == b for v in doc["difficulty"].values()) for b in BINS]
     ax.set_xticks(x, [f"{b} (n={n})" for b, n in zip(BINS, counts)])
@@ -72,8 +79,14 @@ def plot_success_vs_frequency(doc: Mapping, path) -> Path:
         ys = [np.nan if v is None else v for v in row["success_pct"]]
         ax.plot(sweep["frequencies_hz"], ys, "-o", color=color, label=agent)
         if agent in paper.REPLAN_SUCCESS_PCT:
-            ax.plot(paper.REPLAN_FREQUENCIES_HZ, paper.REPLAN_SUCCESS_PCT[agent], "--",
-                    color=color, alpha=0.7, label=f"{agent} (paper)")
+            ax.plot(
+                paper.REPLAN_FREQUENCIES_HZ,
+                paper.REPLAN_SUCCESS_PCT[agent],
+                "--",
+                color=color,
+                alpha=0.7,
+                label=f"{agent} (paper)",
+            )
     ax.set_xlabel("replan frequency (Hz)")
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
@@ -100,8 +113,15 @@ def _draw_map(ax, map_image: np.ndarray, extent: Sequence[float]):
     img = np.asarray(map_image)
     ax.set_facecolor("0.8")  # beyond the map
     if img.ndim == 2:
-        ax.imshow(img.astype(float), cmap="gray_r", vmin=0, vmax=1.5, origin="lower",
-                  extent=extent, interpolation="nearest")
+        ax.imshow(
+            img.astype(float),
+            cmap="gray_r",
+            vmin=0,
+            vmax=1.5,
+            origin="lower",
+            extent=extent,
+            interpolation="nearest",
+        )
     else:
         ax.imshow(img, origin="upper", extent=extent, interpolation="nearest")
 
@@ -133,16 +153,26 @@ def _draw_task(ax, records: Mapping[str, dict], colors: Mapping, margin: float):
 def _legend(fig, agents: Sequence[str], colors: Mapping):
     """Legend of agent colours, outcome markers, start and goal."""
     h = [plt.Line2D([], [], color=colors[a], lw=2, label=a) for a in agents]
-    h += [plt.Line2D([], [], ls="", marker=m, color="gray", mec="black", label=o)
-          for o, m in OUTCOME_MARKERS.items()]
-    h += [plt.Line2D([], [], ls="", marker="^", color="lime", mec="black", label="start"),
-          plt.Line2D([], [], ls="", marker="*", color="gold", mec="black", ms=12, label="goal")]
+    h += [
+        plt.Line2D([], [], ls="", marker=m, color="gray", mec="black", label=o)
+        for o, m in OUTCOME_MARKERS.items()
+    ]
+    h += [
+        plt.Line2D([], [], ls="", marker="^", color="lime", mec="black", label="start"),
+        plt.Line2D([], [], ls="", marker="*", color="gold", mec="black", ms=12, label="goal"),
+    ]
     fig.legend(handles=h, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
 
 
-def plot_trajectories(doc: Mapping, task_ids: Sequence, map_image: np.ndarray,
-                      extent: Sequence[float], path, agents: Sequence[str] | None = None,
-                      margin_m: float = 1.0) -> Path:
+def plot_trajectories(
+    doc: Mapping,
+    task_ids: Sequence,
+    map_image: np.ndarray,
+    extent: Sequence[float],
+    path,
+    agents: Sequence[str] | None = None,
+    margin_m: float = 1.0,
+) -> Path:
     """One panel per task over the map: every agent's path in its colour with outcome markers.
 
     extent is (x_min, x_max, y_min, y_max) in metres, as `OccupancyMap.extent`.
@@ -152,8 +182,9 @@ def plot_trajectories(doc: Mapping, task_ids: Sequence, map_image: np.ndarray,
     n = len(task_ids)
     cols = min(n, 3)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 4 * rows + 0.6), squeeze=False,
-                             layout="constrained")
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4 * cols, 4 * rows + 0.6), squeeze=False, layout="constrained"
+    )
     for ax, task_id in zip(axes.flat, task_ids):
         _draw_map(ax, map_image, extent)
         _draw_task(ax, _task_records(doc, task_id, agents), colors, margin_m)

@@ -47,20 +47,38 @@ def comparison_table(doc: Mapping) -> str:
     rows = []
     for agent in doc["agents"]:
         r = agg["agents"][agent]
-        rows.append([agent, "ours",
-                     _success(r["success_pct"], r["n_success"], r["n_episodes"],
-                              r["success_ci95_pct"]),
-                     _pm(r["time_s"], 2), _pm(r["acceleration"], 3), _pm(r["jerk"], 2)])
+        rows.append(
+            [
+                agent,
+                "ours",
+                _success(r["success_pct"], r["n_success"], r["n_episodes"], r["success_ci95_pct"]),
+                _pm(r["time_s"], 2),
+                _pm(r["acceleration"], 3),
+                _pm(r["jerk"], 2),
+            ]
+        )
         p = paper.TABLE1.get(agent)
-        rows.append(["", "paper"] + ([DASH] * 4 if p is None else [
-            _num(p["success_pct"], 2), _pm(p["time_s"], 2), _pm(p["acceleration"], 2),
-            _pm(p["jerk"], 2)]))
-    header = ["agent", "source", "success (%)", "time (s)", "acceleration (m/s^2)",
-              "jerk (m/s^3)"]
-    note = ("Success (ours): percent of every task the agent was given (collisions and timeouts "
-            "count as failures) [Wilson 95% interval] (successes/tasks). " + _smoothness_note(doc)
-            + f" Acceleration and jerk are the mean absolute first and second differences of the "
-            f"linear speed ({doc['speed_signal']}) over dt and dt^2, dt = {doc['dt']} s.")
+        rows.append(
+            ["", "paper"]
+            + (
+                [DASH] * 4
+                if p is None
+                else [
+                    _num(p["success_pct"], 2),
+                    _pm(p["time_s"], 2),
+                    _pm(p["acceleration"], 2),
+                    _pm(p["jerk"], 2),
+                ]
+            )
+        )
+    header = ["agent", "source", "success (%)", "time (s)", "acceleration (m/s^2)", "jerk (m/s^3)"]
+    note = (
+        "Success (ours): percent of every task the agent was given (collisions and timeouts "
+        "count as failures) [Wilson 95% interval] (successes/tasks). "
+        + _smoothness_note(doc)
+        + f" Acceleration and jerk are the mean absolute first and second differences of the "
+        f"linear speed ({doc['speed_signal']}) over dt and dt^2, dt = {doc['dt']} s."
+    )
     return _table(header, rows) + "\n\n" + note
 
 
@@ -70,30 +88,44 @@ def _smoothness_note(doc: Mapping) -> str:
     n, defining = agg["common_success_tasks"], agg["common_success_agents"]
     networks = all(not a.startswith(EXPERT_PREFIX) for a in defining)
     who = "network agent" if networks else "agent (there is no network agent)"
-    text = (f"Time, acceleration and jerk: mean ± std over the {n} tasks that every {who} solved "
-            f"({', '.join(defining)}; paper: {paper.TABLE1_TASKS} tasks at "
-            f"{paper.TABLE1_REPLAN_HZ:g} Hz, every method).")
-    others = [f"{a} {agg['agents'][a]['time_s']['n']} of {n}" for a in doc["agents"]
-              if a not in defining]
+    text = (
+        f"Time, acceleration and jerk: mean ± std over the {n} tasks that every {who} solved "
+        f"({', '.join(defining)}; paper: {paper.TABLE1_TASKS} tasks at "
+        f"{paper.TABLE1_REPLAN_HZ:g} Hz, every method)."
+    )
+    others = [
+        f"{a} {agg['agents'][a]['time_s']['n']} of {n}" for a in doc["agents"] if a not in defining
+    ]
     if others:
-        text += (" Agents outside that set average over those of these tasks they solved too: "
-                 + ", ".join(others) + ".")
+        text += (
+            " Agents outside that set average over those of these tasks they solved too: "
+            + ", ".join(others)
+            + "."
+        )
     return text
 
 
 def outcome_table(doc: Mapping) -> str:
     """Episodes and outcome percentages per agent."""
     check_document(doc)
-    rows = [[a, str(r["n_episodes"])] + [_num(r[f"{o}_pct"], 1) for o in OUTCOMES]
-            for a, r in doc["aggregate"]["agents"].items()]
+    rows = [
+        [a, str(r["n_episodes"])] + [_num(r[f"{o}_pct"], 1) for o in OUTCOMES]
+        for a, r in doc["aggregate"]["agents"].items()
+    ]
     return _table(["agent", "episodes"] + [f"{o} (%)" for o in OUTCOMES], rows)
 
 
 def training_table(doc: Mapping) -> str:
     """Success [interval] (successes/tasks) and outcome percentages per agent."""
-    rows = [[a, _success(r["success_pct"], r["n_success"], r["n_episodes"], r["success_ci95_pct"]),
-             _num(r["collision_pct"], 1), _num(r["timeout_pct"], 1)]
-            for a, r in doc["aggregate"]["agents"].items()]
+    rows = [
+        [
+            a,
+            _success(r["success_pct"], r["n_success"], r["n_episodes"], r["success_ci95_pct"]),
+            _num(r["collision_pct"], 1),
+            _num(r["timeout_pct"], 1),
+        ]
+        for a, r in doc["aggregate"]["agents"].items()
+    ]
     return _table(["agent", "success (%)", "collision (%)", "timeout (%)"], rows)
 
 
@@ -103,11 +135,20 @@ def difficulty_table(doc: Mapping) -> str:
     rows = []
     for agent in doc["agents"]:
         bins = doc["aggregate"]["agents"][agent]["by_difficulty"]
-        rows.append([agent, "ours"] + [_success(bins[b]["success_pct"], bins[b]["n_success"],
-                                                bins[b]["n"], bins[b]["ci95_pct"]) for b in BINS])
+        rows.append(
+            [agent, "ours"]
+            + [
+                _success(
+                    bins[b]["success_pct"], bins[b]["n_success"], bins[b]["n"], bins[b]["ci95_pct"]
+                )
+                for b in BINS
+            ]
+        )
         p = paper.DIFFICULTY_SUCCESS_PCT.get(agent)
-        rows.append(["", "paper"] + [DASH if p is None else
-                                     f"{p[b]:.0f} (n={paper.DIFFICULTY_TASKS[b]})" for b in BINS])
+        rows.append(
+            ["", "paper"]
+            + [DASH if p is None else f"{p[b]:.0f} (n={paper.DIFFICULTY_TASKS[b]})" for b in BINS]
+        )
     header = ["agent", "source"] + [BIN_LABELS[b] for b in BINS]
     return _table(header, rows)
 
@@ -118,9 +159,11 @@ def _paired_rows(against: Mapping[str, Mapping], bin_name: str | None) -> list[l
     for agent, r in against.items():
         c = r if bin_name is None else r["by_difficulty"][bin_name]
         diff = DASH if c["difference_pct"] is None else f"{c['difference_pct']:+.1f} pp"
-        rows.append([agent] + [str(c[k]) for k in ("n_tasks", "both", "reference_only",
-                                                   "other_only", "neither")]
-                    + [diff, f"{c['p_value']:.3g}"])
+        rows.append(
+            [agent]
+            + [str(c[k]) for k in ("n_tasks", "both", "reference_only", "other_only", "neither")]
+            + [diff, f"{c['p_value']:.3g}"]
+        )
     return rows
 
 
@@ -133,17 +176,34 @@ def paired_table(doc: Mapping) -> str:
     against = pairs["against"]
     if not against:
         return f"No paired comparison: {pairs['reference']} is the only agent."
-    header = ["baseline", "tasks", "both", "reference only", "baseline only", "neither",
-              "difference", "McNemar p"]
-    parts = [f"Reference: {pairs['reference']}. On the tasks both agents ran: solved by both, by "
-             "the reference only, by the baseline only, by neither; difference: the reference's "
-             "success rate minus the baseline's on those tasks (percentage points); McNemar p: "
-             "exact two-sided test on the tasks only one of the two solved.",
-             "", "All tasks:", "", _table(header, _paired_rows(against, None))]
+    header = [
+        "baseline",
+        "tasks",
+        "both",
+        "reference only",
+        "baseline only",
+        "neither",
+        "difference",
+        "McNemar p",
+    ]
+    parts = [
+        f"Reference: {pairs['reference']}. On the tasks both agents ran: solved by both, by "
+        "the reference only, by the baseline only, by neither; difference: the reference's "
+        "success rate minus the baseline's on those tasks (percentage points); McNemar p: "
+        "exact two-sided test on the tasks only one of the two solved.",
+        "",
+        "All tasks:",
+        "",
+        _table(header, _paired_rows(against, None)),
+    ]
     for b in BINS:
         if any(r["by_difficulty"][b]["n_tasks"] for r in against.values()):
-            parts += ["", f"{BIN_LABELS[b]} (expert's minimum obstacle distance):", "",
-                      _table(header, _paired_rows(against, b))]
+            parts += [
+                "",
+                f"{BIN_LABELS[b]} (expert's minimum obstacle distance):",
+                "",
+                _table(header, _paired_rows(against, b)),
+            ]
     return "\n".join(parts)
 
 
@@ -171,8 +231,9 @@ def frequency_table(doc: Mapping) -> str:
 
 def _pictures(pictures: Mapping[str, os.PathLike] | Sequence[os.PathLike]) -> dict[str, Path]:
     """Caption -> existing picture path (a sequence is captioned by file stem)."""
-    items = pictures.items() if isinstance(pictures, Mapping) else (
-        (Path(p).stem, p) for p in pictures)
+    items = (
+        pictures.items() if isinstance(pictures, Mapping) else ((Path(p).stem, p) for p in pictures)
+    )
     out = {}
     for caption, p in items:
         if not Path(p).is_file():
@@ -185,11 +246,21 @@ def summary(doc: Mapping) -> str:
     """The report's tables, without pictures, for a terminal (`reachnav report`)."""
     check_document(doc)
     meta = doc.get("meta", {})
-    parts = [f"{meta.get('tasks', '?')} held-out tasks at {meta.get('replan_hz', '?')} Hz",
-             "", comparison_table(doc), "", paired_table(doc), "", difficulty_table(doc)]
+    parts = [
+        f"{meta.get('tasks', '?')} held-out tasks at {meta.get('replan_hz', '?')} Hz",
+        "",
+        comparison_table(doc),
+        "",
+        paired_table(doc),
+        "",
+        difficulty_table(doc),
+    ]
     if doc.get("training_tasks"):
-        parts += ["", f"on {doc['training_tasks']['meta']['tasks']} training tasks:",
-                  training_table(doc["training_tasks"])]
+        parts += [
+            "",
+            f"on {doc['training_tasks']['meta']['tasks']} training tasks:",
+            training_table(doc["training_tasks"]),
+        ]
     return "\n".join(parts)
 
 
@@ -200,21 +271,40 @@ def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     parts = ["# reachnav evaluation", ""]
     parts += [f"- {k}: {v}" for k, v in doc.get("meta", {}).items()]
-    parts += ["", "## Comparison with the paper (Table 1)", "", comparison_table(doc),
-              "", "## Paired comparison", "", paired_table(doc),
-              "", "## Outcomes", "", outcome_table(doc),
-              "", "## Success by difficulty", "",
-              "Bins by the expert trajectory's minimum obstacle distance. Ours: success % "
-              "[Wilson 95% interval] (successes/tasks in the bin).", "",
-              difficulty_table(doc)]
+    parts += [
+        "",
+        "## Comparison with the paper (Table 1)",
+        "",
+        comparison_table(doc),
+        "",
+        "## Paired comparison",
+        "",
+        paired_table(doc),
+        "",
+        "## Outcomes",
+        "",
+        outcome_table(doc),
+        "",
+        "## Success by difficulty",
+        "",
+        "Bins by the expert trajectory's minimum obstacle distance. Ours: success % "
+        "[Wilson 95% interval] (successes/tasks in the bin).",
+        "",
+        difficulty_table(doc),
+    ]
     if doc.get("sweep"):
         parts += ["", "## Success against replan frequency", "", frequency_table(doc)]
     if doc.get("training_tasks"):
-        parts += ["", "## Closed loop on training tasks", "",
-                  f"The same agents on {doc['training_tasks']['meta']['tasks']} tasks of the "
-                  "training buildings (tasks the networks were trained on): a policy that fails "
-                  "here has a learning problem, not a generalisation gap.", "",
-                  training_table(doc["training_tasks"])]
+        parts += [
+            "",
+            "## Closed loop on training tasks",
+            "",
+            f"The same agents on {doc['training_tasks']['meta']['tasks']} tasks of the "
+            "training buildings (tasks the networks were trained on): a policy that fails "
+            "here has a learning problem, not a generalisation gap.",
+            "",
+            training_table(doc["training_tasks"]),
+        ]
     for caption, p in _pictures(pictures).items():
         link = Path(os.path.relpath(p.resolve(), out_dir.resolve())).as_posix()
         parts += ["", f"### {caption}", "", f"![{caption}]({link})"]

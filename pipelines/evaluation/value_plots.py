@@ -18,7 +18,9 @@ def value_slices(occ, ttr, ttc, task: dict, png: Path, v: float = 0.3) -> Path:
     for ax, vf, title in ((axes[0], ttr, "TTR (s)"), (axes[1], ttc, "TTC (s)")):
         xs, ys = vf.grid.axes[0], vf.grid.axes[1]
         gx, gy = np.meshgrid(xs, ys, indexing="xy")
-        states = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, v), np.full(gx.size, phi)])
+        states = np.column_stack(
+            [gx.ravel(), gy.ravel(), np.full(gx.size, v), np.full(gx.size, phi)]
+        )
         vals = vf.interpolate(states).reshape(gx.shape)
         hidden = ~occ.is_free(states[:, :2]).reshape(gx.shape)
         if vf is ttr:

@@ -37,8 +37,11 @@ def plain(obj, where: str = "state"):
     """obj with numpy scalars and arrays made Python numbers and lists, Paths made str; TypeError
     naming the key for anything else that is not a tensor or plain data (weights_only could not
     read it back). Dict types (OrderedDict with a state dict's `_metadata`) are kept."""
-    if obj is None or type(obj) in _PLAIN or isinstance(obj, (torch.Tensor, torch.dtype,
-                                                              torch.Size)):
+    if (
+        obj is None
+        or type(obj) in _PLAIN
+        or isinstance(obj, (torch.Tensor, torch.dtype, torch.Size))
+    ):
         return obj
     if isinstance(obj, np.generic):
         return obj.item()
@@ -60,8 +63,10 @@ def plain(obj, where: str = "state"):
         return [plain(v, f"{where}[{i}]") for i, v in enumerate(obj)]
     if isinstance(obj, tuple):
         return tuple(plain(v, f"{where}[{i}]") for i, v in enumerate(obj))
-    raise TypeError(f"{where}: {type(obj).__name__} is not a tensor or plain data; it cannot be "
-                    "stored in a file read with weights_only=True")
+    raise TypeError(
+        f"{where}: {type(obj).__name__} is not a tensor or plain data; it cannot be "
+        "stored in a file read with weights_only=True"
+    )
 
 
 def safe_load(path, what: str = "checkpoint", map_location="cpu"):
@@ -75,10 +80,16 @@ def safe_load(path, what: str = "checkpoint", map_location="cpu"):
     except pickle.UnpicklingError as err:
         text = str(err)
         if "Weights only load failed" in text:
-            found = (re.search(r"GLOBAL (\S+) (?:was not an allowed global|whose module)", text)
-                     or re.search(r"WeightsUnpickler error:\s*(.+?)\s*(?:\n\n|$)", text, re.S))
-            detail = (f"it asks for {found.group(1)}" if found and "GLOBAL" in found.group(0)
-                      else found.group(1).strip() if found else "not a torch weights file")
+            found = re.search(
+                r"GLOBAL (\S+) (?:was not an allowed global|whose module)", text
+            ) or re.search(r"WeightsUnpickler error:\s*(.+?)\s*(?:\n\n|$)", text, re.S)
+            detail = (
+                f"it asks for {found.group(1)}"
+                if found and "GLOBAL" in found.group(0)
+                else found.group(1).strip()
+                if found
+                else "not a torch weights file"
+            )
             raise CheckpointError(
                 f"{path}: refused to load this {what}: it is not made of tensors and plain data "
                 f"only ({detail}); unpickling it unrestricted could run code, so it is not read"
@@ -86,11 +97,22 @@ def safe_load(path, what: str = "checkpoint", map_location="cpu"):
         raise CheckpointError(f"{path}: {what} is damaged or not a torch file ({text})") from None
     except FileNotFoundError:
         raise CheckpointError(f"{path}: {what} not found") from None
-    except (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, TypeError,
-            AttributeError, MemoryError, OverflowError) as err:
+    except (
+        RuntimeError,
+        EOFError,
+        OSError,
+        ValueError,
+        KeyError,
+        IndexError,
+        TypeError,
+        AttributeError,
+        MemoryError,
+        OverflowError,
+    ) as err:
         raise CheckpointError(
             f"{path}: {what} is damaged or not a torch file ({type(err).__name__}: "
-            f"{str(err).splitlines()[0] if str(err) else ''})") from None
+            f"{str(err).splitlines()[0] if str(err) else ''})"
+        ) from None
 
 
 def checkpoint_dir(out_dir) -> Path:
@@ -133,7 +155,7 @@ def _stamp(path: Path) -> tuple[int, int]:
 
 
 def _step_of(path: Path) -> int:
-    return int(path.name[len("step-"):-len(".pt")])
+    return int(path.name[len("step-") : -len(".pt")])
 
 
 def last_checkpoint(out_dir) -> Path | None:
@@ -147,8 +169,11 @@ def last_checkpoint(out_dir) -> Path | None:
     if not pointer.is_file():
         return None
     _CHECKED.clear()
-    steps = sorted((p for p in folder.glob("step-*.pt") if STEP_FILE.fullmatch(p.name)),
-                   key=_step_of, reverse=True)
+    steps = sorted(
+        (p for p in folder.glob("step-*.pt") if STEP_FILE.fullmatch(p.name)),
+        key=_step_of,
+        reverse=True,
+    )
     try:
         name = pointer.read_text().strip()
     except (OSError, UnicodeDecodeError) as err:
@@ -156,14 +181,18 @@ def last_checkpoint(out_dir) -> Path | None:
     else:
         why = "" if STEP_FILE.fullmatch(name) else f"holds {name[:80]!r}, not a checkpoint name"
     if why:
-        warnings.warn(f"{pointer}: {why}; trying the newest checkpoint file", CheckpointWarning,
-                      stacklevel=2)
+        warnings.warn(
+            f"{pointer}: {why}; trying the newest checkpoint file", CheckpointWarning, stacklevel=2
+        )
         candidates = steps
     else:
         target = folder / name
         if not target.is_file():
-            warnings.warn(f"{pointer} points to {name}, which does not exist; trying older "
-                          "checkpoints", CheckpointWarning, stacklevel=2)
+            warnings.warn(
+                f"{pointer} points to {name}, which does not exist; trying older checkpoints",
+                CheckpointWarning,
+                stacklevel=2,
+            )
         candidates = [target] if target.is_file() else []
         candidates += [p for p in steps if _step_of(p) < _step_of(target)]
     for path in candidates:
@@ -173,16 +202,21 @@ def last_checkpoint(out_dir) -> Path | None:
             if not isinstance(state, dict):
                 raise CheckpointError(f"{path}: not a checkpoint (a {type(state).__name__})")
         except (CheckpointError, OSError) as err:
-            warnings.warn(f"skipping checkpoint {path.name}: {err}", CheckpointWarning,
-                          stacklevel=2)
+            warnings.warn(
+                f"skipping checkpoint {path.name}: {err}", CheckpointWarning, stacklevel=2
+            )
             continue
         if path.name != name:
-            warnings.warn(f"{folder}: resuming from the older checkpoint {path.name}",
-                          CheckpointWarning, stacklevel=2)
+            warnings.warn(
+                f"{folder}: resuming from the older checkpoint {path.name}",
+                CheckpointWarning,
+                stacklevel=2,
+            )
         _CHECKED[str(path)] = (*stamp, state)
         return path
-    warnings.warn(f"{folder}: no readable checkpoint; training starts fresh", CheckpointWarning,
-                  stacklevel=2)
+    warnings.warn(
+        f"{folder}: no readable checkpoint; training starts fresh", CheckpointWarning, stacklevel=2
+    )
     return None
 
 

@@ -138,8 +138,13 @@ class ShardDataset(Dataset):
     def __getitems__(self, indices) -> list[dict]:
         if self._memory is not None:
             mem, idx = self._memory, np.asarray(indices, np.int64)
-            return [{**{k: torch.from_numpy(mem[k][i]) for k in INPUTS},
-                     "target": torch.from_numpy(mem[self.target][i])} for i in idx]
+            return [
+                {
+                    **{k: torch.from_numpy(mem[k][i]) for k in INPUTS},
+                    "target": torch.from_numpy(mem[self.target][i]),
+                }
+                for i in idx
+            ]
         rows = self.index[np.asarray(indices, np.int64)]
         out: list = [None] * len(rows)
         for s in np.unique(rows[:, 0]):

@@ -94,8 +94,10 @@ def _setup_dist(device: str) -> _Dist:
 def local_batch(batch_size: int, world: int) -> int:
     """Each process's share of the global batch, so that N processes train the model one does."""
     if batch_size % world:
-        raise ValueError(f"batch size {batch_size} is the global batch: it must divide evenly "
-                         f"among the {world} processes")
+        raise ValueError(
+            f"batch size {batch_size} is the global batch: it must divide evenly "
+            f"among the {world} processes"
+        )
     return batch_size // world
 
 
@@ -181,8 +183,13 @@ def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
     model.eval()
     subset = Subset(val_ds, list(range(d.rank, len(val_ds), d.world)))
     loader = _loader(
-        subset, spec.batch_size, None, 0 if val_ds.in_memory else spec.num_workers, spec.seed,
-        device != "cpu", False,
+        subset,
+        spec.batch_size,
+        None,
+        0 if val_ds.in_memory else spec.num_workers,
+        spec.seed,
+        device != "cpu",
+        False,
     )
     sums = torch.zeros(2, dtype=torch.float64, device=device)
     with torch.no_grad():
@@ -383,7 +390,9 @@ def _train(
     horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
     config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
     per_rank = local_batch(spec.batch_size, d.world)
-    spe = len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // per_rank  # steps/epoch
+    spe = (
+        len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // per_rank
+    )  # steps/epoch
     if spe == 0:
         raise DatasetError(
             f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}"

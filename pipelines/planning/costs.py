@@ -35,8 +35,21 @@ def _inside(lo, step, shape, x, y):
 
 
 @numba.njit(cache=True, parallel=True)
-def reachability_costs(states, pose, ttr, ttr_lo, ttr_step, ttr_cap, ttc, ttc_lo, ttc_step,
-                       ttc_cap, alpha, ttc_max, combined):
+def reachability_costs(
+    states,
+    pose,
+    ttr,
+    ttr_lo,
+    ttr_step,
+    ttr_cap,
+    ttc,
+    ttc_lo,
+    ttc_step,
+    ttc_cap,
+    alpha,
+    ttc_max,
+    combined,
+):
     """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups.
 
     `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the TTR grid, valid when the
@@ -56,12 +69,17 @@ def reachability_costs(states, pose, ttr, ttr_lo, ttr_step, ttr_cap, ttc, ttc_lo
             y = pose[1] + s * xr + c * yr
             phi = pose[2] + states[i, k, 3]  # quadrilinear wraps phi itself
             v = states[i, k, 2]
-            if use_combined and _inside(ttr_lo, ttr_step, rshape, x, y) and _inside(
-                    ttc_lo, ttc_step, cshape, x, y):
+            if (
+                use_combined
+                and _inside(ttr_lo, ttr_step, rshape, x, y)
+                and _inside(ttc_lo, ttc_step, cshape, x, y)
+            ):
                 acc += quadrilinear(combined, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
             else:
                 acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
-                acc += alpha * (ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap))
+                acc += alpha * (
+                    ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap)
+                )
         out[i] = acc / n
     return out
 
@@ -74,8 +92,12 @@ def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
     """
     (r, rlo, rst), (t, tlo, tst) = ttr, ttc
     off = (rlo[:2] - tlo[:2]) / rst[:2]
-    aligned = (np.allclose(rst, tst, rtol=0, atol=1e-9) and np.allclose(rlo[2:], tlo[2:], atol=1e-9)
-               and r.shape[2:] == t.shape[2:] and np.allclose(off, np.round(off), atol=1e-6))
+    aligned = (
+        np.allclose(rst, tst, rtol=0, atol=1e-9)
+        and np.allclose(rlo[2:], tlo[2:], atol=1e-9)
+        and r.shape[2:] == t.shape[2:]
+        and np.allclose(off, np.round(off), atol=1e-6)
+    )
     if not aligned:
         return np.empty((0, 0, 0, 0), np.float32)
     ox, oy = (int(o) for o in np.round(off))
@@ -84,13 +106,28 @@ def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
     ys = slice(max(0, -oy), min(r.shape[1], t.shape[1] - oy))
     if xs.start >= xs.stop or ys.start >= ys.stop:
         return np.empty((0, 0, 0, 0), np.float32)
-    sub[xs, ys] = t[xs.start + ox:xs.stop + ox, ys.start + oy:ys.stop + oy]
+    sub[xs, ys] = t[xs.start + ox : xs.stop + ox, ys.start + oy : ys.stop + oy]
     return (r + alpha * (ttc_max - sub)).astype(np.float32)
 
 
 @numba.njit(cache=True, parallel=True)
-def heuristic_costs(states, pose, sdist, geo, dir_x, dir_y, x0, y0, res, sdist_out, geo_out,
-                    margin, obstacle_scale, goal_weight, angle_weight):
+def heuristic_costs(
+    states,
+    pose,
+    sdist,
+    geo,
+    dir_x,
+    dir_y,
+    x0,
+    y0,
+    res,
+    sdist_out,
+    geo_out,
+    margin,
+    obstacle_scale,
+    goal_weight,
+    angle_weight,
+):
     """Mean over steps of (max(0, margin - d_obs) / scale)^3 + wg d_goal^2 + wa |phi - phi_goal|."""
     m, n = states.shape[0], states.shape[1]
     out = np.empty(m)
@@ -104,7 +141,7 @@ def heuristic_costs(states, pose, sdist, geo, dir_x, dir_y, x0, y0, res, sdist_o
             gy = bilinear(dir_y, x0, y0, res, x, y, 0.0)
             intrusion = max(0.0, margin - d_obs) / obstacle_scale
             heading_error = abs(wrap_angle(phi - np.arctan2(gy, gx)))
-            acc += intrusion ** 3 + goal_weight * d_goal ** 2 + angle_weight * heading_error
+            acc += intrusion**3 + goal_weight * d_goal**2 + angle_weight * heading_error
         out[i] = acc / n
     return out
 
@@ -114,13 +151,17 @@ def value_arrays(vf, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     try:
         values, lo, spacing = vf.values, vf.grid.lo, vf.grid.spacing
     except AttributeError as err:
-        raise TypeError(f"{name}: expected an object with .values, .grid.lo, .grid.spacing ({err})") from None
+        raise TypeError(
+            f"{name}: expected an object with .values, .grid.lo, .grid.spacing ({err})"
+        ) from None
     values = np.ascontiguousarray(values, dtype=np.float32)
     lo = np.ascontiguousarray(lo, dtype=np.float64)
     spacing = np.ascontiguousarray(spacing, dtype=np.float64)
     if values.ndim != 4 or lo.shape != (4,) or spacing.shape != (4,) or np.any(spacing <= 0):
-        raise ValueError(f"{name}: need 4D values and length-4 lo, spacing > 0; got {values.shape}, "
-                         f"{lo.shape}, {spacing}")
+        raise ValueError(
+            f"{name}: need 4D values and length-4 lo, spacing > 0; got {values.shape}, "
+            f"{lo.shape}, {spacing}"
+        )
     return values, lo, spacing
 
 
@@ -150,8 +191,9 @@ class ReachabilityCost:
         for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))
-        object.__setattr__(self, "_combined", combined_values(self._ttr, self._ttc, self.alpha,
-                                                              self.ttc_max))
+        object.__setattr__(
+            self, "_combined", combined_values(self._ttr, self._ttc, self.alpha, self.ttc_max)
+        )
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
         """The same cost with the TTR solved for another goal (and that map's cap)."""
@@ -159,18 +201,35 @@ class ReachabilityCost:
 
     def for_goal(self, goal_xy) -> ReachabilityCost:
         """This cost if its TTR is for goal_xy (or its goal is unknown); an error otherwise."""
-        if self.goal_xy is not None and np.hypot(goal_xy[0] - self.goal_xy[0],
-                                                 goal_xy[1] - self.goal_xy[1]) > GOAL_TOLERANCE_M:
-            raise ValueError(f"ReachabilityCost: TTR was solved for goal {self.goal_xy}, planning asked "
-                             f"for {tuple(goal_xy)}; call with_goal (Expert.set_goal) with its TTR")
+        if (
+            self.goal_xy is not None
+            and np.hypot(goal_xy[0] - self.goal_xy[0], goal_xy[1] - self.goal_xy[1])
+            > GOAL_TOLERANCE_M
+        ):
+            raise ValueError(
+                f"ReachabilityCost: TTR was solved for goal {self.goal_xy}, planning asked "
+                f"for {tuple(goal_xy)}; call with_goal (Expert.set_goal) with its TTR"
+            )
         return self
 
     def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
         (r, rlo, rst), (c, clo, cst) = self._ttr, self._ttc
-        return reachability_costs(states, np.asarray(pose, np.float64), r, rlo, rst, float(self.ttr_cap),
-                                  c, clo, cst, float(self.ttc_cap), float(self.alpha),
-                                  float(self.ttc_max), self._combined)
+        return reachability_costs(
+            states,
+            np.asarray(pose, np.float64),
+            r,
+            rlo,
+            rst,
+            float(self.ttr_cap),
+            c,
+            clo,
+            cst,
+            float(self.ttc_cap),
+            float(self.alpha),
+            float(self.ttc_max),
+            self._combined,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,11 +269,23 @@ class HeuristicCost:
         """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
         sdist, geo, dx, dy, geo_out = self._fields
         m = self.map
-        return heuristic_costs(states, np.asarray(pose, np.float64), sdist, geo, dx, dy,
-                               float(m.origin[0]), float(m.origin[1]), float(m.resolution),
-                               -float(m.robot_radius), geo_out, float(self.margin),
-                               float(self.obstacle_scale), float(self.goal_weight),
-                               float(self.angle_weight))
+        return heuristic_costs(
+            states,
+            np.asarray(pose, np.float64),
+            sdist,
+            geo,
+            dx,
+            dy,
+            float(m.origin[0]),
+            float(m.origin[1]),
+            float(m.resolution),
+            -float(m.robot_radius),
+            geo_out,
+            float(self.margin),
+            float(self.obstacle_scale),
+            float(self.goal_weight),
+            float(self.angle_weight),
+        )
 
 
 def goal_fields(occupancy, goal_xy) -> tuple:

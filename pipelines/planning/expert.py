@@ -34,9 +34,17 @@ class Expert:
     the chosen spline itself is always planned and tracked at full resolution.
     """
 
-    def __init__(self, cost, limits: CarLimits = DEFAULT_LIMITS, grid: WaypointGrid | None = None,
-                 horizon_s: float = 6.0, dt: float = DT, cost_stride: int = DEFAULT_COST_STRIDE,
-                 speed_step: float = 0.02, library: SplineLibrary | None = None):
+    def __init__(
+        self,
+        cost,
+        limits: CarLimits = DEFAULT_LIMITS,
+        grid: WaypointGrid | None = None,
+        horizon_s: float = 6.0,
+        dt: float = DT,
+        cost_stride: int = DEFAULT_COST_STRIDE,
+        speed_step: float = 0.02,
+        library: SplineLibrary | None = None,
+    ):
         self.cost = cost
         self.limits = limits
         self.grid = WaypointGrid.default() if grid is None else grid
@@ -44,8 +52,9 @@ class Expert:
         self.n_steps = round(horizon_s / dt)
         if abs(self.n_steps * dt - horizon_s) > 1e-9:
             raise ValueError(f"horizon {horizon_s} s is not a whole number of {dt} s steps")
-        self.library = library or SplineLibrary(self.grid.points, limits, horizon_s, self.n_steps,
-                                                cost_stride, speed_step)
+        self.library = library or SplineLibrary(
+            self.grid.points, limits, horizon_s, self.n_steps, cost_stride, speed_step
+        )
 
     def set_goal(self, goal_xy, ttr=None) -> None:
         """Plan for a new goal from now on (a ReachabilityCost needs that goal's TTR)."""
@@ -98,8 +107,17 @@ class Expert:
         k = self.n_steps
         u_ref = np.zeros((k, 2))
         lim = self.limits
-        traj, _ = rollout(np.asarray(state, np.float64), u_ref, np.zeros((k, 0)),
-                          np.zeros((k, 2, 0)), k, self.dt, lim.v_max, lim.w_max, lim.a_max)
+        traj, _ = rollout(
+            np.asarray(state, np.float64),
+            u_ref,
+            np.zeros((k, 0)),
+            np.zeros((k, 2, 0)),
+            k,
+            self.dt,
+            lim.v_max,
+            lim.w_max,
+            lim.a_max,
+        )
         return Plan(u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), None, traj)
 
 

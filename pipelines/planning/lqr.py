@@ -37,11 +37,14 @@ def lqr_gains(x_ref, u_ref, dt, q, r):
     return gains
 
 
-def tracking_gains(x_ref: np.ndarray, u_ref: np.ndarray, dt: float, q: float = 1.0,
-                   r: float = 1.0) -> np.ndarray:
+def tracking_gains(
+    x_ref: np.ndarray, u_ref: np.ndarray, dt: float, q: float = 1.0, r: float = 1.0
+) -> np.ndarray:
     """LQR gains for a reference x_ref (K, 3: x, y, phi) driven by u_ref (K, 2: v, w)."""
     x_ref = np.ascontiguousarray(x_ref, dtype=np.float64)
     u_ref = np.ascontiguousarray(u_ref, dtype=np.float64)
     if x_ref.ndim != 2 or x_ref.shape[1] != 3 or u_ref.shape != (len(x_ref), 2):
-        raise ValueError(f"tracking_gains: need x_ref (K, 3) and u_ref (K, 2), got {x_ref.shape}, {u_ref.shape}")
+        raise ValueError(
+            f"tracking_gains: need x_ref (K, 3) and u_ref (K, 2), got {x_ref.shape}, {u_ref.shape}"
+        )
     return lqr_gains(x_ref, u_ref, float(dt), float(q), float(r))

@@ -153,13 +153,21 @@ class CandidateSet:
         return len(self.index)
 
 
-def build_candidates(v0: float, points: np.ndarray, limits: CarLimits, horizon_s: float,
-                     n_steps: int, stride: int) -> CandidateSet:
+def build_candidates(
+    v0: float, points: np.ndarray, limits: CarLimits, horizon_s: float, n_steps: int, stride: int
+) -> CandidateSet:
     """Splines from speed v0 to every point; keeps the feasible ones (arrays a stage may cache)."""
     steps = cost_steps(n_steps, stride)
-    feasible, states = candidate_bank(float(v0), np.ascontiguousarray(points, dtype=np.float64),
-                                      float(horizon_s), int(n_steps), steps.astype(np.int64),
-                                      limits.v_max, limits.w_max, limits.a_max)
+    feasible, states = candidate_bank(
+        float(v0),
+        np.ascontiguousarray(points, dtype=np.float64),
+        float(horizon_s),
+        int(n_steps),
+        steps.astype(np.int64),
+        limits.v_max,
+        limits.w_max,
+        limits.a_max,
+    )
     index = np.flatnonzero(feasible)
     return CandidateSet(float(v0), index, np.ascontiguousarray(states[index]), steps)
 
@@ -171,8 +179,16 @@ class SplineLibrary:
     speed rounds to the same bin (bin width `speed_step`).
     """
 
-    def __init__(self, points: np.ndarray, limits: CarLimits = DEFAULT_LIMITS, horizon_s: float = 6.0,
-                 n_steps: int = 120, stride: int = 1, speed_step: float = 0.02, max_sets: int = 32):
+    def __init__(
+        self,
+        points: np.ndarray,
+        limits: CarLimits = DEFAULT_LIMITS,
+        horizon_s: float = 6.0,
+        n_steps: int = 120,
+        stride: int = 1,
+        speed_step: float = 0.02,
+        max_sets: int = 32,
+    ):
         if speed_step <= 0:
             raise ValueError(f"speed_step must be > 0, got {speed_step}")
         self.points = np.ascontiguousarray(points, dtype=np.float64)
@@ -191,8 +207,14 @@ class SplineLibrary:
         if b in self._sets:
             self._sets.move_to_end(b)
             return self._sets[b]
-        cs = build_candidates(min(b * self.speed_step, self.limits.v_max), self.points,
-                              self.limits, self.horizon_s, self.n_steps, self.stride)
+        cs = build_candidates(
+            min(b * self.speed_step, self.limits.v_max),
+            self.points,
+            self.limits,
+            self.horizon_s,
+            self.n_steps,
+            self.stride,
+        )
         self.add(cs)
         return cs
 

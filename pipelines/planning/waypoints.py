@@ -23,7 +23,9 @@ class WaypointGrid:
     def __post_init__(self):
         pts = np.ascontiguousarray(self.points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
-            raise ValueError(f"{self.name}: points must be a non-empty N x 3 array, got {pts.shape}")
+            raise ValueError(
+                f"{self.name}: points must be a non-empty N x 3 array, got {pts.shape}"
+            )
         pts.setflags(write=False)
         object.__setattr__(self, "points", pts)
 
@@ -36,9 +38,15 @@ class WaypointGrid:
         return _default_grid()
 
     @classmethod
-    def image_plane(cls, camera: CameraSpec = DEFAULT_CAMERA, n_u: int = 33, n_v: int = 31,
-                    n_theta: int = 21, reach_m: float = 2.5,
-                    theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2)) -> WaypointGrid:
+    def image_plane(
+        cls,
+        camera: CameraSpec = DEFAULT_CAMERA,
+        n_u: int = 33,
+        n_v: int = 31,
+        n_theta: int = 21,
+        reach_m: float = 2.5,
+        theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2),
+    ) -> WaypointGrid:
         """A grid uniform in pixels over the image rows that see the floor up to reach_m ahead.
 
         Pixel positions are the centres of n_u x n_v equal bins spanning all columns and the rows
@@ -56,10 +64,16 @@ class WaypointGrid:
         return cls._with_headings(xy, n_theta, theta_range, camera, "image-plane grid")
 
     @classmethod
-    def box(cls, x_range: tuple[float, float] = (0.05, 2.5), y_range: tuple[float, float] = (-2.5, 2.5),
-            n_x: int = 33, n_y: int = 31, n_theta: int = 21,
-            theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2),
-            camera: CameraSpec = DEFAULT_CAMERA) -> WaypointGrid:
+    def box(
+        cls,
+        x_range: tuple[float, float] = (0.05, 2.5),
+        y_range: tuple[float, float] = (-2.5, 2.5),
+        n_x: int = 33,
+        n_y: int = 31,
+        n_theta: int = 21,
+        theta_range: tuple[float, float] = (-np.pi / 2, np.pi / 2),
+        camera: CameraSpec = DEFAULT_CAMERA,
+    ) -> WaypointGrid:
         """A plain (x, y, theta) box grid, keeping the positions the camera sees."""
         xx, yy = np.meshgrid(np.linspace(*x_range, n_x), np.linspace(*y_range, n_y), indexing="ij")
         xy = np.column_stack([xx.ravel(), yy.ravel()])
@@ -73,8 +87,12 @@ class WaypointGrid:
         pts = np.column_stack([np.repeat(xy, len(thetas), axis=0), np.tile(thetas, len(xy))])
         return cls(pts, name)
 
-    def nearest(self, waypoint, mask: np.ndarray | None = None,
-                heading_weight: float = HEADING_WEIGHT_M_PER_RAD) -> np.ndarray:
+    def nearest(
+        self,
+        waypoint,
+        mask: np.ndarray | None = None,
+        heading_weight: float = HEADING_WEIGHT_M_PER_RAD,
+    ) -> np.ndarray:
         """The candidate (of those where mask is True) closest to waypoint (x, y, theta).
 
         Distance is sqrt(dx^2 + dy^2 + (heading_weight * wrapped dtheta)^2), heading_weight in m/rad.
@@ -94,4 +112,3 @@ class WaypointGrid:
 @lru_cache(maxsize=1)
 def _default_grid() -> WaypointGrid:
     return WaypointGrid.image_plane()
-

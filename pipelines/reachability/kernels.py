@@ -26,7 +26,19 @@ N_PAR = 11
 # fraction, then per net heading rate (3): slab column and fraction, then the taus of the lattice
 # steps (inf where there is none): long straight, arc, speed up or slow down while turning
 T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, T_ARC, T_MIX_UP, T_MIX_DOWN, N_TAB = (
-    0, 1, 2, 3, 6, 9, 12, 15, 16, 17, 18, 19)
+    0,
+    1,
+    2,
+    3,
+    6,
+    9,
+    12,
+    15,
+    16,
+    17,
+    18,
+    19,
+)
 # heading-table columns per phi slice: cos, sin, then for the arc and for the turn-and-speed step,
 # per turn (right, left) and time (tau / 2, tau), the displacement per unit speed (x, y) and per
 # unit acceleration (x, y)
@@ -59,9 +71,12 @@ def clearance_at(clear, lo, step, px, py):
     nx, ny = clear.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
-    c = ((1.0 - tx) * ((1.0 - ty) * clear[jx, jy] + ty * clear[jx, jy + 1])
-         + tx * ((1.0 - ty) * clear[jx + 1, jy] + ty * clear[jx + 1, jy + 1]))
-    box = min(px - lo[0], lo[0] + (nx - 1) * step[0] - px, py - lo[1], lo[1] + (ny - 1) * step[1] - py)
+    c = (1.0 - tx) * ((1.0 - ty) * clear[jx, jy] + ty * clear[jx, jy + 1]) + tx * (
+        (1.0 - ty) * clear[jx + 1, jy] + ty * clear[jx + 1, jy + 1]
+    )
+    box = min(
+        px - lo[0], lo[0] + (nx - 1) * step[0] - px, py - lo[1], lo[1] + (ny - 1) * step[1] - py
+    )
     return min(c, box)
 
 
@@ -83,11 +98,30 @@ def _value_gradient_xy(values, free, ix, iy, iv, ip, step, unknown):
     nx, ny = free.shape
     c = values[ix, iy, iv, ip]
     xp, xm, yp, ym = min(ix + 1, nx - 1), max(ix - 1, 0), min(iy + 1, ny - 1), max(iy - 1, 0)
-    vxp, vxm, vyp, vym = values[xp, iy, iv, ip], values[xm, iy, iv, ip], values[ix, yp, iv, ip], values[ix, ym, iv, ip]
-    gx = _difference(c, vxp, vxm, c < unknown, ix + 1 < nx and free[xp, iy] and vxp < unknown,
-                     ix > 0 and free[xm, iy] and vxm < unknown, step[0])
-    gy = _difference(c, vyp, vym, c < unknown, iy + 1 < ny and free[ix, yp] and vyp < unknown,
-                     iy > 0 and free[ix, ym] and vym < unknown, step[1])
+    vxp, vxm, vyp, vym = (
+        values[xp, iy, iv, ip],
+        values[xm, iy, iv, ip],
+        values[ix, yp, iv, ip],
+        values[ix, ym, iv, ip],
+    )
+    gx = _difference(
+        c,
+        vxp,
+        vxm,
+        c < unknown,
+        ix + 1 < nx and free[xp, iy] and vxp < unknown,
+        ix > 0 and free[xm, iy] and vxm < unknown,
+        step[0],
+    )
+    gy = _difference(
+        c,
+        vyp,
+        vym,
+        c < unknown,
+        iy + 1 < ny and free[ix, yp] and vyp < unknown,
+        iy > 0 and free[ix, ym] and vym < unknown,
+        step[1],
+    )
     return gx, gy
 
 
@@ -201,8 +235,12 @@ def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed
         for m in range(3):
             jp = ip - 1 + m
             jp = jp + nphi if jp < 0 else (jp - nphi if jp >= nphi else jp)
-            slab[k * 3 + m] = (w00 * values[jx, jy, kv, jp] + w10 * values[jx + 1, jy, kv, jp]
-                               + w01 * values[jx, jy + 1, kv, jp] + w11 * values[jx + 1, jy + 1, kv, jp])
+            slab[k * 3 + m] = (
+                w00 * values[jx, jy, kv, jp]
+                + w10 * values[jx + 1, jy, kv, jp]
+                + w01 * values[jx, jy + 1, kv, jp]
+                + w11 * values[jx + 1, jy + 1, kv, jp]
+            )
     dx, dy = ix - jx, iy - jy
     w_self = weights[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
     slab[(iv - bv) * 3 + 1] -= w_self * values[ix, iy, iv, ip]
@@ -250,7 +288,9 @@ def _game(slab, w_self, k_self, tab, iv, ttc, cap):
             if coef <= 0.0:
                 val = rest
             else:
-                val = rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap  # a node that cannot leave itself
+                val = (
+                    rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap
+                )  # a node that cannot leave itself
             best = max(best, val) if ttc else min(best, val)
     return best
 
@@ -281,8 +321,30 @@ def _path_blocked(clear, lo, step, x, y, px, py):
 
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
-def _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py, ix, iy, iv, ip, jv, jp, near_goal,
-                  room, weights):
+def _lattice_step(
+    values,
+    free,
+    clear,
+    lo,
+    step,
+    par,
+    tau,
+    x,
+    y,
+    mx,
+    my,
+    px,
+    py,
+    ix,
+    iy,
+    iv,
+    ip,
+    jv,
+    jp,
+    near_goal,
+    room,
+    weights,
+):
     """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes jv, jp in v, phi.
 
     Only x, y are interpolated, so a step that lands on v and phi nodes adds no v or phi
@@ -301,16 +363,24 @@ def _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py,
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
     # the path lies within the disc around (x, y) through its farther end
-    if room > 0.0 and room * room > max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2):
+    if room > 0.0 and room * room > max(
+        (mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2
+    ):
         w00, w10, w01, w11 = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty
     else:
-        if _path_blocked(clear, lo, step, x, y, mx, my) or _path_blocked(clear, lo, step, mx, my, px, py):
+        if _path_blocked(clear, lo, step, x, y, mx, my) or _path_blocked(
+            clear, lo, step, mx, my, px, py
+        ):
             return cap
         if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
             return cap
         w00, w10, w01, w11 = weights[0], weights[1], weights[2], weights[3]
-    rest = tau + (w00 * values[jx, jy, jv, jp] + w10 * values[jx + 1, jy, jv, jp]
-                  + w01 * values[jx, jy + 1, jv, jp] + w11 * values[jx + 1, jy + 1, jv, jp])
+    rest = tau + (
+        w00 * values[jx, jy, jv, jp]
+        + w10 * values[jx + 1, jy, jv, jp]
+        + w01 * values[jx, jy + 1, jv, jp]
+        + w11 * values[jx + 1, jy + 1, jv, jp]
+    )
     dx, dy = ix - jx, iy - jy
     if jv != iv or jp != ip or not (0 <= dx <= 1 and 0 <= dy <= 1):
         return rest
@@ -329,25 +399,47 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
     cos, sin = heads[ip, H_COS], heads[ip, H_SIN]
     if c == 0:
         tau = tab[iv, T_LONG]
-        return tau, 0.5 * tau * vel * cos, 0.5 * tau * vel * sin, tau * vel * cos, tau * vel * sin, iv, ip
+        return (
+            tau,
+            0.5 * tau * vel * cos,
+            0.5 * tau * vel * sin,
+            tau * vel * cos,
+            tau * vel * sin,
+            iv,
+            ip,
+        )
     if c <= 2:
         o = H_ARC + 8 * (c - 1)
         jp = (ip + 2 * (c - 1) - 1) % nphi
-        return (tab[iv, T_ARC], vel * heads[ip, o], vel * heads[ip, o + 1], vel * heads[ip, o + 4],
-                vel * heads[ip, o + 5], iv, jp)
+        return (
+            tab[iv, T_ARC],
+            vel * heads[ip, o],
+            vel * heads[ip, o + 1],
+            vel * heads[ip, o + 4],
+            vel * heads[ip, o + 5],
+            iv,
+            jp,
+        )
     down, si = (c - 3) // 2, (c - 3) % 2
     tau = tab[iv, T_MIX_UP + down]
     a = (1 - 2 * down) * h_v / tau
     o = H_MIX + 8 * si
     jp = (ip + 2 * si - 1) % nphi
-    return (tau, vel * heads[ip, o] + a * heads[ip, o + 2], vel * heads[ip, o + 1] + a * heads[ip, o + 3],
-            vel * heads[ip, o + 4] + a * heads[ip, o + 6], vel * heads[ip, o + 5] + a * heads[ip, o + 7],
-            iv + 1 - 2 * down, jp)
+    return (
+        tau,
+        vel * heads[ip, o] + a * heads[ip, o + 2],
+        vel * heads[ip, o + 1] + a * heads[ip, o + 3],
+        vel * heads[ip, o + 4] + a * heads[ip, o + 6],
+        vel * heads[ip, o + 5] + a * heads[ip, o + 7],
+        iv + 1 - 2 * down,
+        jp,
+    )
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy,
-                   weights):
+def _lattice_steps(
+    values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy, weights
+):
     """Best TTR over the steps that land on v and phi nodes (the control cancels the heading disturbance).
 
     Straight on at constant speed (the foot up to LONG_CELLS away), exact arcs turning one phi
@@ -357,7 +449,9 @@ def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix,
     best = par[CAP]
     dx, dy = par[D_XY] * ux, par[D_XY] * uy
     reach = par[REACH] * min(step[0], step[1])  # no step goes farther
-    near_goal = par[GOAL_R] >= 0.0 and _norm(x - par[GOAL_X], y - par[GOAL_Y]) <= par[GOAL_R] + reach
+    near_goal = (
+        par[GOAL_R] >= 0.0 and _norm(x - par[GOAL_X], y - par[GOAL_Y]) <= par[GOAL_R] + reach
+    )
     # clearance is 1-Lipschitz and its bilinear form errs by under 1.5 cells: a path within this
     # distance of the node, and its foot cell's corners, are free
     free_within = room[ix, iy] - 1.5 * max(step[0], step[1])
@@ -366,13 +460,40 @@ def _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix,
         if tau < np.inf:
             mx, my = x + mx + 0.5 * tau * dx, y + my + 0.5 * tau * dy
             px, py = x + px + tau * dx, y + py + tau * dy
-            best = min(best, _lattice_step(values, free, clear, lo, step, par, tau, x, y, mx, my, px, py, ix, iy,
-                                           iv, ip, jv, jp, near_goal, free_within, weights))
+            best = min(
+                best,
+                _lattice_step(
+                    values,
+                    free,
+                    clear,
+                    lo,
+                    step,
+                    par,
+                    tau,
+                    x,
+                    y,
+                    mx,
+                    my,
+                    px,
+                    py,
+                    ix,
+                    iy,
+                    iv,
+                    ip,
+                    jv,
+                    jp,
+                    near_goal,
+                    free_within,
+                    weights,
+                ),
+            )
     return best
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights):
+def update_node(
+    values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights
+):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
 
     TTR also offers the lattice steps (_lattice_steps), which still count when the short
@@ -396,11 +517,32 @@ def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv
             return t * tau
     straight = cap
     if not ttc:
-        straight = _lattice_steps(values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads,
-                                  ux, uy, weights)
+        straight = _lattice_steps(
+            values,
+            free,
+            clear,
+            room,
+            lo,
+            step,
+            par,
+            tab,
+            vel,
+            x,
+            y,
+            ix,
+            iy,
+            iv,
+            ip,
+            heads,
+            ux,
+            uy,
+            weights,
+        )
     short = True
     doomed = False
-    if room[ix, iy] <= 3.0 * max(step[0], step[1]):  # no short step from farther can leave free space
+    if room[ix, iy] <= 3.0 * max(
+        step[0], step[1]
+    ):  # no short step from farther can leave free space
         hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
         if hit >= 0.0:
             if ttc:
@@ -413,7 +555,9 @@ def update_node(values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv
     bv = int(tab[iv, T_BV])
     w_self = -1.0
     if short:
-        w_self = _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights)
+        w_self = _fill_slab(
+            values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights
+        )
     if w_self < 0.0:
         return tau if ttc else straight
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
@@ -434,8 +578,26 @@ def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads, slices, count, sx, sy,
-                    reverse, dirty_prev, dirty_cur, lock_eps):
+def _sweep_quadrant(
+    values,
+    active,
+    free,
+    clear,
+    room,
+    lo,
+    step,
+    par,
+    tab,
+    heads,
+    slices,
+    count,
+    sx,
+    sy,
+    reverse,
+    dirty_prev,
+    dirty_cur,
+    lock_eps,
+):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
     Columns whose 3 x 3 neighbourhood has not changed are skipped: their update would not change.
@@ -458,8 +620,26 @@ def _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
                     # both value functions are iterated down from the cap: keep the sequence monotone
-                    new = min(old, update_node(values, free, clear, room, lo, step, par, tab, heads,
-                                               ix, iy, iv, ip, slab, weights))
+                    new = min(
+                        old,
+                        update_node(
+                            values,
+                            free,
+                            clear,
+                            room,
+                            lo,
+                            step,
+                            par,
+                            tab,
+                            heads,
+                            ix,
+                            iy,
+                            iv,
+                            ip,
+                            slab,
+                            weights,
+                        ),
+                    )
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:
@@ -473,8 +653,25 @@ PHASES = np.array([[0, 3], [1, 2]], np.int64)
 
 
 @numba.njit(cache=True, parallel=True, error_model=ERRORS)
-def sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, counts, signs, reverse,
-          dirty_prev, dirty_cur, lock_eps):
+def sweep(
+    values,
+    active,
+    free,
+    clear,
+    room,
+    lo,
+    step,
+    par,
+    tab,
+    heads,
+    slices,
+    counts,
+    signs,
+    reverse,
+    dirty_prev,
+    dirty_cur,
+    lock_eps,
+):
     """One iteration: each heading quadrant swept in the xy order its characteristics need.
 
     An update reads headings at most one slice away, so two quadrants with no common boundary
@@ -485,7 +682,24 @@ def sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, 
     for phase in range(2):
         for j in numba.prange(2):
             q = PHASES[phase, j]
-            changes[q] = _sweep_quadrant(values, active, free, clear, room, lo, step, par, tab, heads,
-                                         slices[q], counts[q], signs[q, 0], signs[q, 1], reverse, dirty_prev,
-                                         dirty_cur[q], lock_eps)
+            changes[q] = _sweep_quadrant(
+                values,
+                active,
+                free,
+                clear,
+                room,
+                lo,
+                step,
+                par,
+                tab,
+                heads,
+                slices[q],
+                counts[q],
+                signs[q, 0],
+                signs[q, 1],
+                reverse,
+                dirty_prev,
+                dirty_cur[q],
+                lock_eps,
+            )
     return changes.max()

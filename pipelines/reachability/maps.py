@@ -36,46 +36,81 @@ _COORD_ATTRS = {
     "x": {"long_name": "x position in the world frame", "axis": "X"},
     "y": {"long_name": "y position in the world frame", "axis": "Y"},
     "v": {"long_name": "forward speed"},
-    "phi": {"long_name": "heading in the world frame (counterclockwise from +x)",
-            "periodic": True, "period": float(2 * np.pi)},
+    "phi": {
+        "long_name": "heading in the world frame (counterclockwise from +x)",
+        "periodic": True,
+        "period": float(2 * np.pi),
+    },
 }
 _VALUE_ATTRS = {
-    "ttr": ("time to reach the goal",
-            "the goal is not reached within this many seconds from the state (unreachable)"),
-    "ttc": ("time to collision under the worst-case disturbance",
-            "no collision within this many seconds from the state (the obstacles are unreachable)"),
+    "ttr": (
+        "time to reach the goal",
+        "the goal is not reached within this many seconds from the state (unreachable)",
+    ),
+    "ttc": (
+        "time to collision under the worst-case disturbance",
+        "no collision within this many seconds from the state (the obstacles are unreachable)",
+    ),
 }
 
 
 def coordinates(grid) -> dict[str, np.ndarray]:
     """Node coordinates per axis, lo + i * h rounded to DECIMALS (no -0.0, no float noise)."""
     spacing = grid.spacing
-    return {name: np.round(grid.lo[d] + spacing[d] * np.arange(grid.shape[d]), DECIMALS) + 0.0
-            for d, name in enumerate(AXES)}
+    return {
+        name: np.round(grid.lo[d] + spacing[d] * np.arange(grid.shape[d]), DECIMALS) + 0.0
+        for d, name in enumerate(AXES)
+    }
 
 
 def write_value_map(path: Path, vf, kind: str, building: str, variant: str) -> None:
     """A self-describing zarr group: the value array, its coordinates, units, cap, solver stats."""
     shape = tuple(vf.values.shape)
     cap = float(vf.cap)
-    group = zarr.open_group(str(path), mode="w", attributes={
-        "kind": kind, "building": building, "variant": variant, "units": "s",
-        "axes": list(AXES), "axis_units": list(AXIS_UNITS),
-        "origin": [float(a) for a in vf.grid.lo], "spacing": [float(h) for h in vf.grid.spacing],
-        "upper": [float(b) for b in vf.grid.hi], "shape": list(shape), "phi_periodic": True,
-        "cap": cap, "unreachable_value": cap, "solver": plain_stats(vf.stats, timings=False),
-        "format": FORMAT, "format_version": FORMAT_VERSION,
-    })
+    group = zarr.open_group(
+        str(path),
+        mode="w",
+        attributes={
+            "kind": kind,
+            "building": building,
+            "variant": variant,
+            "units": "s",
+            "axes": list(AXES),
+            "axis_units": list(AXIS_UNITS),
+            "origin": [float(a) for a in vf.grid.lo],
+            "spacing": [float(h) for h in vf.grid.spacing],
+            "upper": [float(b) for b in vf.grid.hi],
+            "shape": list(shape),
+            "phi_periodic": True,
+            "cap": cap,
+            "unreachable_value": cap,
+            "solver": plain_stats(vf.stats, timings=False),
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+        },
+    )
     long_name, meaning = _VALUE_ATTRS.get(kind, ("time", "the target set is not reached"))
     value = group.create_array(
-        VALUE, shape=shape, dtype="float32", chunks=shape[:2] + (1, shape[3]),
+        VALUE,
+        shape=shape,
+        dtype="float32",
+        chunks=shape[:2] + (1, shape[3]),
         dimension_names=list(AXES),
-        attributes={"units": "s", "long_name": long_name, "unreachable_value": cap,
-                    "comment": f"values equal to unreachable_value (the solver's cap): {meaning}"})
+        attributes={
+            "units": "s",
+            "long_name": long_name,
+            "unreachable_value": cap,
+            "comment": f"values equal to unreachable_value (the solver's cap): {meaning}",
+        },
+    )
     value[...] = np.asarray(vf.values, np.float32)
     for (name, coord), units in zip(coordinates(vf.grid).items(), AXIS_UNITS):
-        group.create_array(name, data=coord, dimension_names=[name],
-                           attributes={"units": units, **_COORD_ATTRS[name]})
+        group.create_array(
+            name,
+            data=coord,
+            dimension_names=[name],
+            attributes={"units": units, **_COORD_ATTRS[name]},
+        )
     consolidate(path)
 
 
@@ -93,8 +128,9 @@ def read_value_map(path: Path):
     else:  # format 1 kept no upper corner: rebuild it from the spacing
         hi = lo + np.array(a["spacing"]) * (np.array(shape) - 1)
         hi[3] = np.pi
-    return ValueFunction(StateGrid(lo, hi, shape), np.asarray(arr[...]), float(a["cap"]),
-                         dict(a.get("solver", {})))
+    return ValueFunction(
+        StateGrid(lo, hi, shape), np.asarray(arr[...]), float(a["cap"]), dict(a.get("solver", {}))
+    )
 
 
 TIMINGS = ("seconds", "nodes_per_second")  # differ between runs that agree: kept out of the map
@@ -102,7 +138,16 @@ TIMINGS = ("seconds", "nodes_per_second")  # differ between runs that agree: kep
 
 def plain_stats(stats: dict, timings: bool = True) -> dict:
     """Solver statistics as JSON-safe numbers (without the wall-clock ones unless timings)."""
-    return {k: (bool(v) if isinstance(v, (bool, np.bool_)) else
-                float(v) if isinstance(v, (np.floating, float)) else
-                int(v) if isinstance(v, (np.integer, int)) else v)
-            for k, v in stats.items() if timings or k not in TIMINGS}
+    return {
+        k: (
+            bool(v)
+            if isinstance(v, (bool, np.bool_))
+            else float(v)
+            if isinstance(v, (np.floating, float))
+            else int(v)
+            if isinstance(v, (np.integer, int))
+            else v
+        )
+        for k, v in stats.items()
+        if timings or k not in TIMINGS
+    }

@@ -29,7 +29,9 @@ def _check_maps(grid: StateGrid, free, clearance):
     """Validated (free bool, clearance float64) arrays of shape (nx, ny)."""
     free = np.asarray(free)
     if free.shape != grid.shape[:2] or free.dtype != bool:
-        raise ValueError(f"free must be a bool array of shape {grid.shape[:2]} (nx, ny), got {free.dtype} {free.shape}")
+        raise ValueError(
+            f"free must be a bool array of shape {grid.shape[:2]} (nx, ny), got {free.dtype} {free.shape}"
+        )
     if not free.any():
         raise ValueError("free has no traversable node")
     if clearance is None:
@@ -40,11 +42,15 @@ def _check_maps(grid: StateGrid, free, clearance):
     return free, np.ascontiguousarray(clearance)
 
 
-def _params(limits: CarLimits, disturbance: Disturbance, cap: float, mode: float, goal=(0.0, 0.0, -1.0)):
+def _params(
+    limits: CarLimits, disturbance: Disturbance, cap: float, mode: float, goal=(0.0, 0.0, -1.0)
+):
     """The kernel's parameter vector."""
     if abs(disturbance.phi) >= limits.w_max:
-        raise ValueError(f"heading disturbance {abs(disturbance.phi)} rad/s must be below w_max {limits.w_max} rad/s "
-                         "(otherwise the heading cannot be controlled)")
+        raise ValueError(
+            f"heading disturbance {abs(disturbance.phi)} rad/s must be below w_max {limits.w_max} rad/s "
+            "(otherwise the heading cannot be controlled)"
+        )
     par = np.zeros(kernels.N_PAR)
     par[[kernels.V_MAX, kernels.W_MAX, kernels.A_MAX]] = limits.v_max, limits.w_max, limits.a_max
     par[[kernels.D_XY, kernels.D_PHI]] = abs(disturbance.xy), abs(disturbance.phi)
@@ -76,8 +82,13 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     d_xy, d_phi = par[kernels.D_XY], par[kernels.D_PHI]
     vel = np.clip(v, 0.0, v_max)
     with np.errstate(divide="ignore"):
-        tau = np.minimum.reduce([np.full(nv, h[3] / (w_max - d_phi)), np.full(nv, h[2] / a_max),
-                                 min(h[0], h[1]) / (vel + d_xy)])
+        tau = np.minimum.reduce(
+            [
+                np.full(nv, h[3] / (w_max - d_phi)),
+                np.full(nv, h[2] / a_max),
+                min(h[0], h[1]) / (vel + d_xy),
+            ]
+        )
     t = np.where(np.isfinite(tau), tau, 0.0)
     tab = np.zeros((nv, kernels.N_TAB))
     tab[:, kernels.T_TAU], tab[:, kernels.T_VEL] = tau, vel
@@ -100,16 +111,25 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
 
 def _lattice_taus(tab, v, vel, h, par):
     """Fill the lattice steps' taus (inf where a step does not apply; only TTR uses them)."""
-    w_max, a_max, d_xy, d_phi = par[kernels.W_MAX], par[kernels.A_MAX], par[kernels.D_XY], par[kernels.D_PHI]
+    w_max, a_max, d_xy, d_phi = (
+        par[kernels.W_MAX],
+        par[kernels.A_MAX],
+        par[kernels.D_XY],
+        par[kernels.D_PHI],
+    )
     ttr = par[kernels.MODE] == kernels.TTR
     with np.errstate(divide="ignore"):
         long = LONG_CELLS * min(h[0], h[1]) / (vel + d_xy)
-    tab[:, kernels.T_LONG] = np.where(ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf)
+    tab[:, kernels.T_LONG] = np.where(
+        ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf
+    )
     tab[:, kernels.T_ARC] = h[3] / (w_max - d_phi) if ttr else np.inf
     physical = (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
     up = np.append(physical[:-1] & physical[1:], False)
     down = np.insert(physical[1:] & physical[:-1], 0, False)
-    mix = max(h[2] / a_max, h[3] / (w_max - d_phi))  # one v node and one phi slice, one control at its limit
+    mix = max(
+        h[2] / a_max, h[3] / (w_max - d_phi)
+    )  # one v node and one phi slice, one control at its limit
     tab[:, kernels.T_MIX_UP] = np.where(ttr & up, mix, np.inf)
     tab[:, kernels.T_MIX_DOWN] = np.where(ttr & down, mix, np.inf)
 
@@ -170,18 +190,49 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
         dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
-        change = kernels.sweep(values, active, free, clear, room, lo, step, par, tab, heads, slices, counts, signs,
-                               bool(it % 2), dirty_prev, dirty_cur, tol)
+        change = kernels.sweep(
+            values,
+            active,
+            free,
+            clear,
+            room,
+            lo,
+            step,
+            par,
+            tab,
+            heads,
+            slices,
+            counts,
+            signs,
+            bool(it % 2),
+            dirty_prev,
+            dirty_cur,
+            tol,
+        )
         dirty_prev = dirty_cur.any(axis=0)
         it += 1
     seconds = time.perf_counter() - start
-    return {"iterations": it, "final_change": float(change), "converged": bool(change <= tol),
-            "seconds": seconds, "nodes_per_second": grid.n_nodes / max(seconds, 1e-9)}
+    return {
+        "iterations": it,
+        "final_change": float(change),
+        "converged": bool(change <= tol),
+        "seconds": seconds,
+        "nodes_per_second": grid.n_nodes / max(seconds, 1e-9),
+    }
 
 
-def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLimits = CarLimits(),
-              disturbance: Disturbance = Disturbance(), cap: float = 100.0, clearance=None,
-              tol: float = 0.01, max_iterations: int = 100) -> ValueFunction:
+def solve_ttr(
+    grid: StateGrid,
+    free,
+    goal_xy,
+    goal_radius: float,
+    limits: CarLimits = CarLimits(),
+    disturbance: Disturbance = Disturbance(),
+    cap: float = 100.0,
+    clearance=None,
+    tol: float = 0.01,
+    max_iterations: int = 100,
+) -> ValueFunction:
     """Minimum time (s) to reach the goal disc (any v, phi) avoiding non-free space, worst-case disturbance.
 
     `free[ix, iy]` marks traversable (x, y) nodes; `clearance[ix, iy]` (optional) is the signed
@@ -190,13 +241,22 @@ def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLim
     free, clear = _check_maps(grid, free, clearance)
     gx, gy = float(goal_xy[0]), float(goal_xy[1])
     if not grid.contains_xy((gx, gy)):
-        raise ValueError(f"goal ({gx:.2f}, {gy:.2f}) is outside the grid x [{grid.lo[0]}, {grid.hi[0]}], "
-                         f"y [{grid.lo[1]}, {grid.hi[1]}]")
+        raise ValueError(
+            f"goal ({gx:.2f}, {gy:.2f}) is outside the grid x [{grid.lo[0]}, {grid.hi[0]}], "
+            f"y [{grid.lo[1]}, {grid.hi[1]}]"
+        )
     goal_clear = kernels.clearance_at(clear, grid.lo_array, grid.spacing, gx, gy)
-    nearest = tuple(np.clip(np.round((np.array([gx, gy]) - grid.lo_array[:2]) / grid.spacing[:2]).astype(int),
-                            0, np.array(grid.shape[:2]) - 1))
+    nearest = tuple(
+        np.clip(
+            np.round((np.array([gx, gy]) - grid.lo_array[:2]) / grid.spacing[:2]).astype(int),
+            0,
+            np.array(grid.shape[:2]) - 1,
+        )
+    )
     if goal_clear < 0.0 or not free[nearest]:
-        raise ValueError(f"goal ({gx:.2f}, {gy:.2f}) is inside an obstacle (clearance {goal_clear:.3f} m)")
+        raise ValueError(
+            f"goal ({gx:.2f}, {gy:.2f}) is inside an obstacle (clearance {goal_clear:.3f} m)"
+        )
     if goal_radius < 0:
         raise ValueError(f"goal_radius must be >= 0, got {goal_radius}")
     xs, ys = grid.xy_nodes()
@@ -208,8 +268,16 @@ def solve_ttr(grid: StateGrid, free, goal_xy, goal_radius: float, limits: CarLim
     return ValueFunction(grid, values, cap, stats)
 
 
-def solve_ttc(grid: StateGrid, free, limits: CarLimits = CarLimits(), disturbance: Disturbance = Disturbance(),
-              cap: float = 100.0, clearance=None, tol: float = 0.01, max_iterations: int = 100) -> ValueFunction:
+def solve_ttc(
+    grid: StateGrid,
+    free,
+    limits: CarLimits = CarLimits(),
+    disturbance: Disturbance = Disturbance(),
+    cap: float = 100.0,
+    clearance=None,
+    tol: float = 0.01,
+    max_iterations: int = 100,
+) -> ValueFunction:
     """Maximum time (s) before a collision under the worst-case disturbance, capped at `cap`; 0 in obstacles.
 
     The grid edge counts as a wall. `clearance` as in solve_ttr.

@@ -32,11 +32,15 @@ class ValueFunction:
 
     def __post_init__(self):
         if self.values.shape != self.grid.shape:
-            raise ValueError(f"ValueFunction: values shape {self.values.shape} != grid shape {self.grid.shape}")
+            raise ValueError(
+                f"ValueFunction: values shape {self.values.shape} != grid shape {self.grid.shape}"
+            )
 
     def interpolate(self, states) -> np.ndarray:
         """Values at states (N x 4 in order x, y, v, phi); periodic phi; cap outside the grid."""
         states = np.ascontiguousarray(np.atleast_2d(np.asarray(states, np.float64)))
         if states.shape[-1] != 4:
-            raise ValueError(f"ValueFunction.interpolate: states must be N x 4 (x, y, v, phi), got {states.shape}")
+            raise ValueError(
+                f"ValueFunction.interpolate: states must be N x 4 (x, y, v, phi), got {states.shape}"
+            )
         return _lookup(self.values, self.grid.lo_array, self.grid.spacing, states, float(self.cap))

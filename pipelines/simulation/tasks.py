@@ -242,8 +242,10 @@ def check_task_names(task: Task) -> None:
         if field_name == "goal_id" and not value:
             continue
         if not isinstance(value, str) or not SAFE_NAME.fullmatch(value):
-            raise TaskError(f"task {task.task_id!r}: {field_name} {value!r} is not a valid name "
-                            f"(use only {SAFE_NAME_RULE})")
+            raise TaskError(
+                f"task {task.task_id!r}: {field_name} {value!r} is not a valid name "
+                f"(use only {SAFE_NAME_RULE})"
+            )
 
 
 def validate_task(map: OccupancyMap, task: Task) -> None:

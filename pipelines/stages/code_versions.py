@@ -10,15 +10,39 @@ PACKAGE = Path(__file__).resolve().parents[1]
 
 # Modules (files or packages, relative to pipelines/) whose code decides each stage's output.
 STAGE_CODE = {
-    "compute-values": ("reachability", "interpolation.py", "dynamics.py", "simulation/tasks.py",
-                       "world/occupancy.py", "stages/compute_values.py"),
-    "generate": ("planning", "simulation", "world/camera.py", "world/camera_model.py",
-                 "world/scene.py", "interpolation.py", "dynamics.py", "datasets.py",
-                 "stages/common.py", "stages/generate.py"),
+    "compute-values": (
+        "reachability",
+        "interpolation.py",
+        "dynamics.py",
+        "simulation/tasks.py",
+        "world/occupancy.py",
+        "stages/compute_values.py",
+    ),
+    "generate": (
+        "planning",
+        "simulation",
+        "world/camera.py",
+        "world/camera_model.py",
+        "world/scene.py",
+        "interpolation.py",
+        "dynamics.py",
+        "datasets.py",
+        "stages/common.py",
+        "stages/generate.py",
+    ),
     "train": ("learning", "datasets.py", "stages/train.py"),
-    "evaluate": ("evaluation/agents.py", "evaluation/metrics.py", "evaluation/stats.py",
-                 "planning", "simulation", "world/camera.py", "world/camera_model.py",
-                 "world/scene.py", "stages/common.py", "stages/evaluate.py"),
+    "evaluate": (
+        "evaluation/agents.py",
+        "evaluation/metrics.py",
+        "evaluation/stats.py",
+        "planning",
+        "simulation",
+        "world/camera.py",
+        "world/camera_model.py",
+        "world/scene.py",
+        "stages/common.py",
+        "stages/evaluate.py",
+    ),
 }
 
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
@@ -53,8 +77,12 @@ def _without_docstrings(tree: ast.AST) -> ast.AST:
     """The tree with every module, class and function docstring removed."""
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
-        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
-                and body and isinstance(body[0], ast.Expr)
-                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+        if (
+            isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
             node.body = body[1:] or [ast.Pass()]
     return tree

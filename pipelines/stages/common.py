@@ -27,12 +27,16 @@ def _load(entry_json: str, base_dir: str, resolution: float, radius: float):
 
     entry = json.loads(entry_json)
     if "procedural" in entry:
-        entry["procedural"] = {"resolution": resolution, "robot_radius": radius,
-                               **(entry["procedural"] or {})}
+        entry["procedural"] = {
+            "resolution": resolution,
+            "robot_radius": radius,
+            **(entry["procedural"] or {}),
+        }
     building = load_building(entry, Path(base_dir))
     if building.map.robot_radius != radius:
-        building = dataclasses.replace(building, map=dataclasses.replace(building.map,
-                                                                         robot_radius=radius))
+        building = dataclasses.replace(
+            building, map=dataclasses.replace(building.map, robot_radius=radius)
+        )
     return building
 
 
@@ -43,13 +47,17 @@ def load_building(entry: dict, cfg_base: str, resolution: float, radius: float):
 
 def buildings_of(cfg: Config) -> list[tuple[str, object]]:
     """(split, Building) for the config, names checked unique."""
-    out = [(split, load_building(e, cfg.base_dir, cfg.buildings.resolution, cfg.robot.radius))
-           for split, e in building_entries(cfg)]
+    out = [
+        (split, load_building(e, cfg.base_dir, cfg.buildings.resolution, cfg.robot.radius))
+        for split, e in building_entries(cfg)
+    ]
     names = [b.name for _, b in out]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise ConfigError(f"{cfg.source}: buildings: the name {dupes[0]!r} is used twice; "
-                          "give entries distinct `name`s")
+        raise ConfigError(
+            f"{cfg.source}: buildings: the name {dupes[0]!r} is used twice; "
+            "give entries distinct `name`s"
+        )
     return out
 
 
@@ -57,8 +65,10 @@ def fingerprints(cfg: Config) -> dict:
     """Content hashes of the building entries and the task file, for artifact keys."""
     from pipelines.world.buildings import building_fingerprint
 
-    prints = {f"{split}:{i}": building_fingerprint(e, cfg.base_dir)
-              for i, (split, e) in enumerate(building_entries(cfg))}
+    prints = {
+        f"{split}:{i}": building_fingerprint(e, cfg.base_dir)
+        for i, (split, e) in enumerate(building_entries(cfg))
+    }
     if cfg.tasks.file:
         path = Path(cfg.base_dir) / cfg.tasks.file
         if not path.is_file():
@@ -108,8 +118,10 @@ def require(art: Artifact, what: str, how: str) -> dict:
         damage = art.damage
         if damage:
             raise StoreError(f"{what}: {damage}; run `{how}` again to redo it")
-        raise StoreError(f"{what} ({art.stage}/{art.key}) is not computed: run `{how}` first "
-                         "with the same --config and --set options")
+        raise StoreError(
+            f"{what} ({art.stage}/{art.key}) is not computed: run `{how}` first "
+            "with the same --config and --set options"
+        )
     return art.manifest()
 
 
@@ -127,6 +139,8 @@ def finished(stage: str, art: Artifact, force: bool) -> str | None:
         return None
     bad = repair(art)
     if bad:
-        print(f"{stage} {art.key}: {len(bad)} damaged units ({', '.join(bad[:3])}...), redoing them")
+        print(
+            f"{stage} {art.key}: {len(bad)} damaged units ({', '.join(bad[:3])}...), redoing them"
+        )
         return None
     return f"{stage} {art.key}: done already (use --force to recompute): {art.path}"

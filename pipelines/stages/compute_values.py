@@ -37,28 +37,49 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
         check_memory(cfg, buildings, session.workers)
         tasks = solved_tasks(cfg, variant, _tasks(cfg, art, buildings))
         entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
-        units = [Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
-                 for _, b in buildings]
-        units += [Unit(name, _unit_args(cfg, variant, entries[group["building"]], group))
-                  for name, group in goal_groups(tasks).items()]
-        report = run_units(solve_unit, art, units, workers=session.workers,
-                           scheduler=session.scheduler, progress=session.progress,
-                           desc=f"compute-values [{variant}]")
+        units = [
+            Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
+            for _, b in buildings
+        ]
+        units += [
+            Unit(name, _unit_args(cfg, variant, entries[group["building"]], group))
+            for name, group in goal_groups(tasks).items()
+        ]
+        report = run_units(
+            solve_unit,
+            art,
+            units,
+            workers=session.workers,
+            scheduler=session.scheduler,
+            progress=session.progress,
+            desc=f"compute-values [{variant}]",
+        )
         tasks, unreachable = _reachable(tasks, report.results)
         pictures = _pictures(art, [t for t in tasks if t["reachable"]][:3], buildings, cfg)
-        art.write_manifest({
-            "variant": variant, "tasks": tasks, "unreachable_tasks": unreachable,
-            "units": {u.name: report.results[u.name] for u in units},
-            "buildings": {b.name: split for split, b in buildings}, "pictures": pictures,
-        }, cfg.to_dict(), {})
+        art.write_manifest(
+            {
+                "variant": variant,
+                "tasks": tasks,
+                "unreachable_tasks": unreachable,
+                "units": {u.name: report.results[u.name] for u in units},
+                "buildings": {b.name: split for split, b in buildings},
+                "pictures": pictures,
+            },
+            cfg.to_dict(),
+            {},
+        )
     wall = time.perf_counter() - start
     capped = [n for n, r in report.results.items() if not r["stats"]["converged"]]
-    line = (report.line(f"compute-values [{variant}]", art.key)
-            + f", {len(tasks)} tasks, {len(unreachable)} of them unreachable by the value maps"
-            f" (kept in evaluation, left out of training), {wall:.1f} s: {art.path}")
+    line = (
+        report.line(f"compute-values [{variant}]", art.key)
+        + f", {len(tasks)} tasks, {len(unreachable)} of them unreachable by the value maps"
+        f" (kept in evaluation, left out of training), {wall:.1f} s: {art.path}"
+    )
     if capped:  # the solver stopped at its iteration limit: say so rather than hide it
-        line += (f"\n  {len(capped)} value maps stopped at the iteration limit before converging "
-                 f"(e.g. {capped[0]}); see their solver statistics in the manifest")
+        line += (
+            f"\n  {len(capped)} value maps stopped at the iteration limit before converging "
+            f"(e.g. {capped[0]}); see their solver statistics in the manifest"
+        )
     return line
 
 
@@ -74,15 +95,25 @@ def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
         tasks = read_task_file(Path(cfg.base_dir) / cfg.tasks.file, by_name)
     else:
         t = cfg.tasks
-        rules = TaskRules(start_clearance=t.start_clearance, goal_clearance=t.goal_clearance,
-                          max_geodesic=t.max_geodesic, min_geodesic=t.min_geodesic,
-                          detour_max=t.detour_max)
+        rules = TaskRules(
+            start_clearance=t.start_clearance,
+            goal_clearance=t.goal_clearance,
+            max_geodesic=t.max_geodesic,
+            min_geodesic=t.min_geodesic,
+            detour_max=t.detour_max,
+        )
         tasks = []
         for i, (split, b) in enumerate(buildings):
             n = t.train_per_building if split == "train" else t.test_per_building
             starts = t.starts_per_goal if split == "train" else 1
-            tasks += sample_tasks(b.map, n, seed=t.seed * 1000 + i, rules=rules,
-                                  building_name=b.name, starts_per_goal=starts)
+            tasks += sample_tasks(
+                b.map,
+                n,
+                seed=t.seed * 1000 + i,
+                rules=rules,
+                building_name=b.name,
+                starts_per_goal=starts,
+            )
     for task in tasks:
         validate_task(by_name[task.building][1].map, task)
     data = [{**Task.to_dict(task), "split": by_name[task.building][0]} for task in tasks]
@@ -117,16 +148,24 @@ def read_task_file(path: Path, by_name: dict) -> list:
     tasks = []
     for i, item in enumerate(items):
         if not isinstance(item, dict):
-            raise ConfigError(f"{path}: task {i}: expected an object like "
-                              '{"building": ..., "start": [x, y, phi], "goal": [x, y]}')
+            raise ConfigError(
+                f"{path}: task {i}: expected an object like "
+                '{"building": ..., "start": [x, y, phi], "goal": [x, y]}'
+            )
         missing = [k for k in ("building", "start", "goal") if k not in item]
         if missing:
             raise ConfigError(f"{path}: task {i}: missing field {missing[0]!r}")
         if item["building"] not in by_name:
-            raise ConfigError(f"{path}: task {i}: unknown building {item['building']!r} "
-                              f"(configured: {', '.join(by_name)})")
-        if (not isinstance(item["start"], list) or not isinstance(item["goal"], list)
-                or len(item["start"]) != 3 or len(item["goal"]) != 2):
+            raise ConfigError(
+                f"{path}: task {i}: unknown building {item['building']!r} "
+                f"(configured: {', '.join(by_name)})"
+            )
+        if (
+            not isinstance(item["start"], list)
+            or not isinstance(item["goal"], list)
+            or len(item["start"]) != 3
+            or len(item["goal"]) != 2
+        ):
             raise ConfigError(f"{path}: task {i}: start must be [x, y, phi] and goal [x, y]")
     ids = task_file_names(items, str(path))
     for i, item in enumerate(items):
@@ -142,11 +181,15 @@ def goal_groups(tasks: list[dict]) -> dict[str, dict]:
     """TTR unit name -> {building, goal, starts, task_ids}: the tasks that share each goal."""
     groups: dict[str, dict] = {}
     for t in tasks:
-        g = groups.setdefault(ttr_unit(t), {"building": t["building"], "goal": t["goal"],
-                                            "starts": [], "task_ids": []})
+        g = groups.setdefault(
+            ttr_unit(t),
+            {"building": t["building"], "goal": t["goal"], "starts": [], "task_ids": []},
+        )
         if (g["building"], list(g["goal"])) != (t["building"], list(t["goal"])):
-            raise ConfigError(f"task {t['task_id']}: goal_id {t.get('goal_id')!r} is shared by "
-                              "tasks with different goals or buildings")
+            raise ConfigError(
+                f"task {t['task_id']}: goal_id {t.get('goal_id')!r} is shared by "
+                "tasks with different goals or buildings"
+            )
         g["starts"].append(list(t["start"]))
         g["task_ids"].append(t["task_id"])
     return groups
@@ -154,9 +197,15 @@ def goal_groups(tasks: list[dict]) -> dict[str, dict]:
 
 def _unit_args(cfg: Config, variant: str, entry: dict, task: dict | None) -> dict:
     """Plain-data arguments of a value unit, so it runs unchanged in a worker or on Dask."""
-    return {"entry": entry, "base_dir": str(cfg.base_dir), "resolution": cfg.buildings.resolution,
-            "robot": cfg.section("robot"), "values": cfg.section("values"), "variant": variant,
-            "task": task}
+    return {
+        "entry": entry,
+        "base_dir": str(cfg.base_dir),
+        "resolution": cfg.buildings.resolution,
+        "robot": cfg.section("robot"),
+        "values": cfg.section("values"),
+        "variant": variant,
+        "task": task,
+    }
 
 
 BYTES_PER_NODE = 16  # float32 values, the stored copy, the solver's per-node scratch
@@ -175,7 +224,8 @@ def check_memory(cfg: Config, buildings: list, workers: int, available: int | No
                 f"{cfg.source}: building {b.name}: its TTC value map has {' x '.join(map(str, shape))}"
                 f" nodes, {need / 2**30:.1f} GiB on {workers} workers, more than the "
                 f"{available / 2**30:.1f} GiB of memory available; raise values.ttc_spacing, lower "
-                "values.phi_cells or values.v_cells, or run with fewer --workers")
+                "values.phi_cells or values.v_cells, or run with fewer --workers"
+            )
 
 
 def available_memory() -> int:
@@ -198,24 +248,35 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     building = common.load_building(entry, base_dir, resolution, robot["radius"])
     rcfg, vcfg = RobotConfig(**robot), ValuesConfig(**values)
     limits = CarLimits(rcfg.v_max, rcfg.w_max, rcfg.a_max)
-    dist = Disturbance.none() if variant == "nodstb" else Disturbance(
-        rcfg.disturbance_xy, rcfg.disturbance_phi)
+    dist = (
+        Disturbance.none()
+        if variant == "nodstb"
+        else Disturbance(rcfg.disturbance_xy, rcfg.disturbance_phi)
+    )
     grid = value_grid(building.map, vcfg, None if task is None else task)
     if task is None:  # solved finer, stored on the TTR lattice as the paper's code did (or not)
         factor = ttc_factor(vcfg)
-        fine = value_grid(building.map, dataclasses.replace(vcfg, xy_spacing=vcfg.ttc_spacing), None)
+        fine = value_grid(
+            building.map, dataclasses.replace(vcfg, xy_spacing=vcfg.ttc_spacing), None
+        )
         free, clearance = _obstacles(building.map, fine)
         vf = solve_ttc(fine, free, limits, dist, vcfg.cap, clearance=clearance)
         if vcfg.ttc_resample:
             vf = subsample(vf, factor, grid)
     else:
         free, clearance = _obstacles(building.map, grid)
-        vf = solve_ttr(grid, free, task["goal"], vcfg.goal_radius, limits, dist, vcfg.cap,
-                       clearance=clearance)
+        vf = solve_ttr(
+            grid, free, task["goal"], vcfg.goal_radius, limits, dist, vcfg.cap, clearance=clearance
+        )
     kind = "ttc" if task is None else "ttr"
     write_value_map(out / VALUES, vf, kind, building.name, variant)
-    result = {"kind": kind, "building": building.name, "stats": plain_stats(vf.stats),
-              "shape": list(grid.shape), "cap": float(vf.cap)}
+    result = {
+        "kind": kind,
+        "building": building.name,
+        "stats": plain_stats(vf.stats),
+        "shape": list(grid.shape),
+        "cap": float(vf.cap),
+    }
     if task is not None:
         s = np.asarray(task["starts"], float)
         at_rest = np.column_stack([s[:, 0], s[:, 1], np.zeros(len(s)), s[:, 2]])
@@ -233,8 +294,9 @@ def ttc_factor(vcfg) -> int:
     """How many TTC solve cells make one stored cell; the spacings must divide evenly."""
     factor = vcfg.xy_spacing / vcfg.ttc_spacing
     if abs(factor - round(factor)) > 1e-6 or factor < 1 - 1e-6:
-        raise ConfigError(f"values.ttc_spacing {vcfg.ttc_spacing} must divide values.xy_spacing "
-                          f"{vcfg.xy_spacing}")
+        raise ConfigError(
+            f"values.ttc_spacing {vcfg.ttc_spacing} must divide values.xy_spacing {vcfg.xy_spacing}"
+        )
     return int(round(factor))
 
 
@@ -257,8 +319,9 @@ def value_grid(occ, vcfg, task: dict | None):
     h = vcfg.xy_spacing
     if task is not None:  # the window's nodes lie on the building's TTC lattice
         boxes = np.array([path_box(occ, s, task["goal"]) for s in task["starts"]])
-        pts = np.array([[boxes[:, 0].min(), boxes[:, 2].min()],
-                        [boxes[:, 1].max(), boxes[:, 3].max()]])
+        pts = np.array(
+            [[boxes[:, 0].min(), boxes[:, 2].min()], [boxes[:, 1].max(), boxes[:, 3].max()]]
+        )
         m = vcfg.window_margin
         wx0 = x0 + np.floor(max(0.0, pts[:, 0].min() - m - x0) / h) * h
         wy0 = y0 + np.floor(max(0.0, pts[:, 1].min() - m - y0) / h) * h
@@ -266,8 +329,10 @@ def value_grid(occ, vcfg, task: dict | None):
         y0, y1 = wy0, min(y1, pts[:, 1].max() + m)
     nx, ny = int(np.floor((x1 - x0) / h + 1e-9)) + 1, int(np.floor((y1 - y0) / h + 1e-9)) + 1
     if nx < 4 or ny < 4:
-        raise ConfigError(f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
-                          "lower values.xy_spacing")
+        raise ConfigError(
+            f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
+            "lower values.xy_spacing"
+        )
     lo = [x0, y0, vcfg.v_lo, -np.pi]
     hi = [x0 + (nx - 1) * h, y0 + (ny - 1) * h, vcfg.v_hi, np.pi]
     return StateGrid(lo, hi, (nx, ny, vcfg.v_cells, vcfg.phi_cells))
@@ -288,8 +353,9 @@ def _reachable(tasks: list[dict], results: dict) -> tuple[list[dict], list[dict]
         reachable = ttr < 0.999 * res["cap"]
         flagged.append({**task, "start_ttr": ttr, "reachable": reachable})
         if not reachable:
-            unreachable.append({**task, "reason": "the goal is unreachable from the start "
-                                "(TTR at cap)"})
+            unreachable.append(
+                {**task, "reason": "the goal is unreachable from the start (TTR at cap)"}
+            )
     return flagged, unreachable
 
 

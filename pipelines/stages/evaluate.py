@@ -49,27 +49,49 @@ def frequencies(cfg: Config) -> list[float]:
 def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     """Run the units (agent x frequency), then metrics, pictures and the report."""
     cfg: Config = session.config
-    all_tasks = common.require(plan.values["dstb"], "the test tasks",
-                               "reachnav compute-values")["tasks"]
+    all_tasks = common.require(plan.values["dstb"], "the test tasks", "reachnav compute-values")[
+        "tasks"
+    ]
     tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
     hz0, train = cfg.evaluate.replan_hz, training_sample(all_tasks, cfg.evaluate.train_tasks)
-    units = [unit for hz in frequencies(cfg) for agent in cfg.evaluate.agents
-             for unit in _units(cfg, plan, agent, hz, tasks, "")]
-    units += [unit for agent in cfg.evaluate.agents
-              for unit in _units(cfg, plan, agent, hz0, train, TRAIN_SUFFIX)]
+    units = [
+        unit
+        for hz in frequencies(cfg)
+        for agent in cfg.evaluate.agents
+        for unit in _units(cfg, plan, agent, hz, tasks, "")
+    ]
+    units += [
+        unit
+        for agent in cfg.evaluate.agents
+        for unit in _units(cfg, plan, agent, hz0, train, TRAIN_SUFFIX)
+    ]
     start = time.perf_counter()
     with art.lock():
-        report = run_units(evaluate_unit, art, units, workers=session.workers,
-                           scheduler=session.scheduler, progress=session.progress, desc="evaluate")
+        report = run_units(
+            evaluate_unit,
+            art,
+            units,
+            workers=session.workers,
+            scheduler=session.scheduler,
+            progress=session.progress,
+            desc="evaluate",
+        )
         doc = _metrics(cfg, art, units, tasks)
         write_json_atomic(art.path / METRICS, doc)
         pictures = draw(cfg, art, doc)
-        art.write_manifest({"agents": cfg.evaluate.agents, "metrics": METRICS, "report": REPORT,
-                            "pictures": pictures, "units": {u.name: {"digest": report.results[
-                                u.name]["digest"]} for u in units}},
-                           cfg.to_dict(), {k: a.key for k, a in _upstream(plan).items()})
+        art.write_manifest(
+            {
+                "agents": cfg.evaluate.agents,
+                "metrics": METRICS,
+                "report": REPORT,
+                "pictures": pictures,
+                "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
+            },
+            cfg.to_dict(),
+            {k: a.key for k, a in _upstream(plan).items()},
+        )
     wall = time.perf_counter() - start
     lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]
     for split, d in (("held-out", doc), ("training tasks", doc.get("training_tasks"))):
@@ -78,9 +100,11 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
         lines.append(f"  on {d['meta']['tasks']} {split} tasks:")
         for agent, agg in d["aggregate"]["agents"].items():
             lo, hi = agg["success_ci95_pct"]
-            lines.append(f"  {agent:34s} success {agg['success_pct']:5.1f} % [{lo:4.1f}, {hi:5.1f}]"
-                         f" ({agg['n_success']}/{agg['n_episodes']})  collision "
-                         f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %")
+            lines.append(
+                f"  {agent:34s} success {agg['success_pct']:5.1f} % [{lo:4.1f}, {hi:5.1f}]"
+                f" ({agg['n_success']}/{agg['n_episodes']})  collision "
+                f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %"
+            )
     lines.append(f"report: {art.path / REPORT}")
     return "\n".join(lines)
 
@@ -105,18 +129,31 @@ def _upstream(plan: Plan) -> dict:
 
 def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):
     """One agent's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
-    return [Unit(f"{agent}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
-                 _unit_args(cfg, plan, agent, hz, tasks[i : i + CHUNK]))
-            for i in range(0, len(tasks), CHUNK)]
+    return [
+        Unit(
+            f"{agent}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
+            _unit_args(cfg, plan, agent, hz, tasks[i : i + CHUNK]),
+        )
+        for i in range(0, len(tasks), CHUNK)
+    ]
 
 
 def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
     """Plain-data arguments of one (agent, frequency) unit; checks the upstream artifacts exist."""
     kind, _, expert = agent.partition("-")
-    args = {"agent": agent, "hz": hz, "tasks": tasks, "config": cfg.to_dict(),
-            "entries": {b.name: e for (_, b), (_, e) in zip(common.buildings_of(cfg),
-                                                          common.building_entries(cfg))},
-            "base_dir": str(cfg.base_dir), "model": None, "values_dir": None}
+    args = {
+        "agent": agent,
+        "hz": hz,
+        "tasks": tasks,
+        "config": cfg.to_dict(),
+        "entries": {
+            b.name: e
+            for (_, b), (_, e) in zip(common.buildings_of(cfg), common.building_entries(cfg))
+        },
+        "base_dir": str(cfg.base_dir),
+        "model": None,
+        "values_dir": None,
+    }
     if kind == "expert":
         values = plan.values[EXPERT_VARIANT[expert]]
         common.require(values, f"the value maps of {agent}", "reachnav compute-values")
@@ -126,12 +163,16 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
         common.require(model, f"the model {agent}", "reachnav train")
         args["model"] = str(model.path / MODEL_FILE)
     else:
-        raise ConfigError(f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
-                          "e2e-<expert> or expert-<expert>")
+        raise ConfigError(
+            f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
+            "e2e-<expert> or expert-<expert>"
+        )
     return args
 
 
-def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir) -> dict:
+def evaluate_unit(
+    out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir
+) -> dict:
     """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
     from pipelines.simulation.episode import run_episode
     from pipelines.simulation.tasks import Task
@@ -140,16 +181,27 @@ def evaluate_unit(out: Path, agent, hz, tasks, config, entries, base_dir, model,
     steps = max(1, int(round(1.0 / (hz * DT))))
     episodes = []
     for task in tasks:
-        building = common.load_building(entries[task["building"]], base_dir,
-                                        cfg.buildings.resolution, cfg.robot.radius)
+        building = common.load_building(
+            entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
+        )
         planner = make_agent(cfg, agent, building, task, model, values_dir, steps)
-        result = run_episode(planner, building.map, Task.from_dict(task), replan_steps=steps,
-                             max_time_s=cfg.evaluate.episode_s, goal_radius=cfg.generate.goal_radius,
-                             limits=common.limits_of(cfg))
+        result = run_episode(
+            planner,
+            building.map,
+            Task.from_dict(task),
+            replan_steps=steps,
+            max_time_s=cfg.evaluate.episode_s,
+            goal_radius=cfg.generate.goal_radius,
+            limits=common.limits_of(cfg),
+        )
         episodes.append(result.to_dict())
     (out / EPISODES_FILE).write_text(json.dumps(episodes))
-    return {"agent": agent, "hz": hz, "episodes": len(episodes),
-            "success": sum(e["outcome"] == "success" for e in episodes)}
+    return {
+        "agent": agent,
+        "hz": hz,
+        "episodes": len(episodes),
+        "success": sum(e["outcome"] == "success" for e in episodes),
+    }
 
 
 def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values_dir, steps: int):
@@ -177,8 +229,14 @@ def load_model(path: str, kind: str):
 
         try:
             _MODELS[path] = load_exported(path)
-        except (ValueError, KeyError, TypeError, RuntimeError, EOFError,
-                pickle.UnpicklingError) as err:
+        except (
+            ValueError,
+            KeyError,
+            TypeError,
+            RuntimeError,
+            EOFError,
+            pickle.UnpicklingError,
+        ) as err:
             raise StoreError(f"{path}: not a reachnav model export ({err})") from None
     net = _MODELS[path]
     if net.config.head != kind:
@@ -198,16 +256,24 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
         where.setdefault(agent_label(u.kwargs["agent"]), []).extend(eps)
     table = by_hz[cfg.evaluate.replan_hz]
     sweep = by_hz if len(by_hz) > 1 else None
-    meta = {"replan_hz": cfg.evaluate.replan_hz, "tasks": len(tasks),
-            "difficulty_from": _difficulty_reference(table),
-            "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)]}
+    meta = {
+        "replan_hz": cfg.evaluate.replan_hz,
+        "tasks": len(tasks),
+        "difficulty_from": _difficulty_reference(table),
+        "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)],
+    }
     doc = metrics_document(table, _difficulty(table), sweep, meta=meta)
     if on_train:
         doc["training_tasks"] = metrics_document(
-            on_train, _difficulty(on_train),
-            meta={"replan_hz": cfg.evaluate.replan_hz,
-                  "tasks": len(next(iter(on_train.values()))), "split": "train",
-                  "difficulty_from": _difficulty_reference(on_train)})
+            on_train,
+            _difficulty(on_train),
+            meta={
+                "replan_hz": cfg.evaluate.replan_hz,
+                "tasks": len(next(iter(on_train.values()))),
+                "split": "train",
+                "difficulty_from": _difficulty_reference(on_train),
+            },
+        )
     return doc
 
 
@@ -240,15 +306,21 @@ def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
     pictures = {"Success by difficulty": plot_success_by_difficulty(doc, out / "difficulty.png")}
     if doc.get("sweep"):
         pictures["Success against replan frequency"] = plot_success_vs_frequency(
-            doc, out / "frequency.png")
+            doc, out / "frequency.png"
+        )
     buildings = {b.name: b for split, b in common.buildings_of(cfg) if split == "test"}
     for name, b in buildings.items():
-        ids = sorted({e["task_id"] for eps in doc["episodes"].values() for e in eps
-                      if e["building"] == name})
+        ids = sorted(
+            {e["task_id"] for eps in doc["episodes"].values() for e in eps if e["building"] == name}
+        )
         if ids and cfg.evaluate.plot_tasks:
             pictures[f"Trajectories in {name}"] = plot_trajectories(
-                doc, ids[:cfg.evaluate.plot_tasks], occupancy_picture(b.map), b.map.extent,
-                out / f"trajectories-{name}.png")
+                doc,
+                ids[: cfg.evaluate.plot_tasks],
+                occupancy_picture(b.map),
+                b.map.extent,
+                out / f"trajectories-{name}.png",
+            )
     write_report(doc, art.path, pictures)
     return [str(Path(p).relative_to(art.path)) for p in pictures.values()]
 

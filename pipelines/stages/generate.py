@@ -51,8 +51,9 @@ def plot_first_tasks(cfg: Config, records: dict[str, list[dict]], png: Path, n_t
     building = first[0]["task"]["building"]
     ids = [r["task"]["task_id"] for r in first if r["task"]["building"] == building][:n_tasks]
     occ = {b.name: b for _, b in common.buildings_of(cfg)}[building].map
-    doc = metrics_document({a: [r for r in rs if r["task"]["task_id"] in ids]
-                            for a, rs in records.items()})
+    doc = metrics_document(
+        {a: [r for r in rs if r["task"]["task_id"] in ids] for a, rs in records.items()}
+    )
     return plot_trajectories(doc, ids, occupancy_picture(occ), occ.extent, png)
 
 
@@ -61,76 +62,123 @@ def _episode_records(art: Artifact, units: list[str], episodes: list[dict]) -> l
     trajs = {}
     for name in units:
         trajs.update(load_trajectories(art, name))
-    return [{"task": {k: e[k] for k in ("task_id", "building", "start", "goal")},
-             "outcome": e["outcome"], "time_s": e["time_s"], "replans": [],
-             "states": trajs[e["episode"]][0].tolist(),
-             "min_obstacle_distance_m": e["min_obstacle_distance_m"]}
-            for e in sorted(episodes, key=lambda e: e["episode"])]
+    return [
+        {
+            "task": {k: e[k] for k in ("task_id", "building", "start", "goal")},
+            "outcome": e["outcome"],
+            "time_s": e["time_s"],
+            "replans": [],
+            "states": trajs[e["episode"]][0].tolist(),
+            "min_obstacle_distance_m": e["min_obstacle_distance_m"],
+        }
+        for e in sorted(episodes, key=lambda e: e["episode"])
+    ]
 
 
-def generate_dataset(session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact,
-                     force: bool) -> str:
+def generate_dataset(
+    session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact, force: bool
+) -> str:
     """Roll one expert out over the training tasks into shards, then write the manifest."""
     cfg: Config = session.config
     if not cfg.buildings.train:
-        raise ConfigError(f"{cfg.source}: buildings.train is empty: generate drives the experts "
-                          "in the training buildings")
+        raise ConfigError(
+            f"{cfg.source}: buildings.train is empty: generate drives the experts "
+            "in the training buildings"
+        )
     how = "reachnav compute-values"
     common.require(values, f"the value maps for the {expert} expert", how)
-    tasks = [t for t in common.require(values, "the tasks", how)["tasks"]
-             if t["split"] == "train" and t["reachable"]]
+    tasks = [
+        t
+        for t in common.require(values, "the tasks", how)["tasks"]
+        if t["split"] == "train" and t["reachable"]
+    ]
     if not tasks:
-        raise StoreError(f"{values.path}: every training task is unreachable by the value maps; "
-                         "see unreachable_tasks in its manifest")
+        raise StoreError(
+            f"{values.path}: every training task is unreachable by the value maps; "
+            "see unreachable_tasks in its manifest"
+        )
     skip = common.finished(f"generate [{expert}]", art, force)
     if skip:
         return skip
     start = time.perf_counter()
     with art.lock():
         units = shard_units(cfg, expert, tasks, values)
-        report = run_units(shard_unit, art, units, workers=session.workers,
-                           scheduler=session.scheduler, progress=session.progress,
-                           desc=f"generate [{expert}]")
+        report = run_units(
+            shard_unit,
+            art,
+            units,
+            workers=session.workers,
+            scheduler=session.scheduler,
+            progress=session.progress,
+            desc=f"generate [{expert}]",
+        )
         shards = [_shard_entry(art, u.name, report.results[u.name]) for u in units]
         episodes = [e for u in units for e in report.results[u.name]["episodes"]]
         _write_episodes(art.path / EPISODES, episodes)
         pictures = _pictures(art, cfg, units, episodes)
         summary = outcome_summary(episodes)
-        art.write_manifest({
-            "expert": expert, "features": _features(cfg), "shards": shards,
-            "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
-            "normalization": _merge([report.results[u.name]["stats"] for u in units]),
-            "samples": sum(s["samples"] for s in shards), "episodes": len(episodes),
-            "outcomes": summary, "pictures": pictures,
-        }, cfg.to_dict(), {"values": values.key, "tasks": tasks_art.key})
+        art.write_manifest(
+            {
+                "expert": expert,
+                "features": _features(cfg),
+                "shards": shards,
+                "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
+                "normalization": _merge([report.results[u.name]["stats"] for u in units]),
+                "samples": sum(s["samples"] for s in shards),
+                "episodes": len(episodes),
+                "outcomes": summary,
+                "pictures": pictures,
+            },
+            cfg.to_dict(),
+            {"values": values.key, "tasks": tasks_art.key},
+        )
     wall = time.perf_counter() - start
     samples = sum(s["samples"] for s in shards)
-    lines = [report.line(f"generate [{expert}]", art.key)
-             + f", {samples} samples ({samples / max(wall, 1e-9):.1f}/s), {wall:.1f} s: {art.path}"]
-    lines += [f"  {b}: {s['success']}/{s['episodes']} success, {s['collision']} collisions, "
-              f"{s['timeout']} timeouts" for b, s in summary.items()]
+    lines = [
+        report.line(f"generate [{expert}]", art.key)
+        + f", {samples} samples ({samples / max(wall, 1e-9):.1f}/s), {wall:.1f} s: {art.path}"
+    ]
+    lines += [
+        f"  {b}: {s['success']}/{s['episodes']} success, {s['collision']} collisions, "
+        f"{s['timeout']} timeouts"
+        for b, s in summary.items()
+    ]
     return "\n".join(lines)
 
 
 def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -> list[Unit]:
     """Consecutive episodes grouped into shards; each shard is a unit with plain-data arguments."""
-    entries = dict(zip([b.name for _, b in common.buildings_of(cfg)],
-                       [e for _, e in common.building_entries(cfg)]))
+    entries = dict(
+        zip(
+            [b.name for _, b in common.buildings_of(cfg)],
+            [e for _, e in common.building_entries(cfg)],
+        )
+    )
     per = cfg.generate.episodes_per_shard
     units = []
     for index, first in enumerate(range(0, len(tasks), per)):
-        chunk = tasks[first:first + per]
-        units.append(Unit(f"shard-{index:05d}", {
-            "tasks": chunk, "first_episode": first, "expert": expert,
-            "entries": {t["building"]: entries[t["building"]] for t in chunk},
-            "values_dir": str(values.path), "base_dir": str(cfg.base_dir),
-            "config": cfg.to_dict(), "seed": cfg.generate.seed * 100003 + index,
-        }))
+        chunk = tasks[first : first + per]
+        units.append(
+            Unit(
+                f"shard-{index:05d}",
+                {
+                    "tasks": chunk,
+                    "first_episode": first,
+                    "expert": expert,
+                    "entries": {t["building"]: entries[t["building"]] for t in chunk},
+                    "values_dir": str(values.path),
+                    "base_dir": str(cfg.base_dir),
+                    "config": cfg.to_dict(),
+                    "seed": cfg.generate.seed * 100003 + index,
+                },
+            )
+        )
     return units
 
 
-def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config,
-               seed) -> dict:
+def shard_unit(
+    out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config, seed
+) -> dict:
     """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
     from pipelines.datasets import normalization_stats, write_shard
 
@@ -138,8 +186,9 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
     rows, episodes, trajectories = [], [], {}
     for offset, task in enumerate(tasks):
         episode_id = first_episode + offset
-        building = common.load_building(entries[task["building"]], base_dir,
-                                        cfg.buildings.resolution, cfg.robot.radius)
+        building = common.load_building(
+            entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
+        )
         result = run_expert_episode(cfg, expert, building, task, Path(values_dir), seed + offset)
         samples = episode_samples(cfg, building, result, episode_id)
         keep = result.outcome == "success" or cfg.generate.keep_failures
@@ -147,17 +196,29 @@ def shard_unit(out: Path, tasks, first_episode, expert, entries, values_dir, bas
             rows.append(samples)
         trajectories[f"{episode_id}_states"] = result.states.astype(np.float32)
         trajectories[f"{episode_id}_controls"] = result.controls.astype(np.float32)
-        episodes.append({**_summary(task, result), "episode": episode_id, "seed": seed + offset,
-                         "samples": len(samples["step"]) if keep else 0,
-                         "waypoints": [r["waypoint"].tolist() if r["waypoint"] is not None else None
-                                       for r in result.replans]})
+        episodes.append(
+            {
+                **_summary(task, result),
+                "episode": episode_id,
+                "seed": seed + offset,
+                "samples": len(samples["step"]) if keep else 0,
+                "waypoints": [
+                    r["waypoint"].tolist() if r["waypoint"] is not None else None
+                    for r in result.replans
+                ],
+            }
+        )
     np.savez_compressed(out / TRAJECTORIES, **trajectories)
     if not rows:  # every episode failed: summaries and trajectories only, no samples
         return {"episodes": episodes, "samples": 0, "shard": None, "stats": None}
     columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
     info = write_shard(out / SHARD, columns, {"buildings": sorted(entries), "expert": expert})
-    return {"episodes": episodes, "samples": int(len(columns["step"])), "shard": info,
-            "stats": normalization_stats(columns)}
+    return {
+        "episodes": episodes,
+        "samples": int(len(columns["step"])),
+        "shard": info,
+        "stats": normalization_stats(columns),
+    }
 
 
 def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):
@@ -166,10 +227,16 @@ def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_di
     from pipelines.simulation.tasks import Task
 
     planner = common.make_expert(cfg, expert, building, task, values_dir)
-    return run_episode(planner, building.map, Task.from_dict(task),
-                       replan_steps=replan_steps(cfg.generate.replan_s),
-                       max_time_s=cfg.generate.episode_s, goal_radius=cfg.generate.goal_radius,
-                       limits=common.limits_of(cfg), seed=seed)
+    return run_episode(
+        planner,
+        building.map,
+        Task.from_dict(task),
+        replan_steps=replan_steps(cfg.generate.replan_s),
+        max_time_s=cfg.generate.episode_s,
+        goal_radius=cfg.generate.goal_radius,
+        limits=common.limits_of(cfg),
+        seed=seed,
+    )
 
 
 def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
@@ -181,17 +248,20 @@ def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
     k = replan_steps(cfg.generate.replan_s)
     replans = result.replans
     states = np.array([r["state"] for r in replans], dtype=np.float64).reshape(-1, 4)
-    prev_w = [0.0] + [float(r["controls"][-1, 1]) if len(r["controls"]) else 0.0
-                      for r in replans[:-1]]
+    prev_w = [0.0] + [
+        float(r["controls"][-1, 1]) if len(r["controls"]) else 0.0 for r in replans[:-1]
+    ]
     goal = np.asarray(result.task.goal, float)
     return {
         "image": np.stack([renderer.render(s[0], s[1], s[3]) for s in states]).astype(np.uint8)
-        if len(states) else np.zeros((0, spec.height, spec.width, 3), np.uint8),
+        if len(states)
+        else np.zeros((0, spec.height, spec.width, 3), np.uint8),
         "speed": np.column_stack([states[:, 2], prev_w]).astype(np.float32),
         "goal": to_robot_frame(states, goal).astype(np.float32),
         "waypoint": np.array([_waypoint(r) for r in replans], np.float32).reshape(-1, 3),
         "controls": np.stack([_pad(r["controls"], k) for r in replans]).astype(np.float32)
-        if replans else np.zeros((0, k, 2), np.float32),
+        if replans
+        else np.zeros((0, k, 2), np.float32),
         "state": states.astype(np.float32),
         "episode": np.full(len(replans), episode_id, np.int64),
         "step": np.array([r["step"] for r in replans], np.int32),
@@ -214,9 +284,15 @@ def _pad(controls: np.ndarray, k: int) -> np.ndarray:
 
 def _summary(task: dict, result) -> dict:
     """The episodes.jsonl fields of one episode."""
-    return {"task_id": task["task_id"], "building": task["building"], "start": task["start"],
-            "goal": task["goal"], "outcome": result.outcome, "time_s": float(result.time_s),
-            "min_obstacle_distance_m": float(result.min_obstacle_distance_m)}
+    return {
+        "task_id": task["task_id"],
+        "building": task["building"],
+        "start": task["start"],
+        "goal": task["goal"],
+        "outcome": result.outcome,
+        "time_s": float(result.time_s),
+        "min_obstacle_distance_m": float(result.min_obstacle_distance_m),
+    }
 
 
 def outcome_summary(episodes: list[dict]) -> dict:
@@ -224,8 +300,12 @@ def outcome_summary(episodes: list[dict]) -> dict:
     out = {}
     for b in sorted({e["building"] for e in episodes}):
         counts = Counter(e["outcome"] for e in episodes if e["building"] == b)
-        out[b] = {"episodes": sum(counts.values()), "success": counts["success"],
-                  "collision": counts["collision"], "timeout": counts["timeout"]}
+        out[b] = {
+            "episodes": sum(counts.values()),
+            "success": counts["success"],
+            "collision": counts["collision"],
+            "timeout": counts["timeout"],
+        }
     return out
 
 
@@ -233,10 +313,13 @@ def _shard_entry(art: Artifact, name: str, result: dict) -> dict:
     """The manifest's record of one shard."""
     eps = [e["episode"] for e in result["episodes"]]
     shard = result["shard"]
-    return {"path": str((art.unit_path(name) / SHARD).relative_to(art.path)) if shard else None,
-            "samples": result["samples"], "episodes": [min(eps), max(eps)],
-            "buildings": sorted({e["building"] for e in result["episodes"]}),
-            "digest": shard["digest"] if shard else None}
+    return {
+        "path": str((art.unit_path(name) / SHARD).relative_to(art.path)) if shard else None,
+        "samples": result["samples"],
+        "episodes": [min(eps), max(eps)],
+        "buildings": sorted({e["building"] for e in result["episodes"]}),
+        "digest": shard["digest"] if shard else None,
+    }
 
 
 def _merge(parts: list) -> dict | None:
@@ -266,8 +349,18 @@ def _features(cfg: Config) -> dict:
 def _write_episodes(path: Path, episodes: list[dict]) -> None:
     """episodes.jsonl: one line per episode, in episode order."""
     tmp = path.with_name(path.name + ".partial")
-    fields = ("task_id", "building", "start", "goal", "outcome", "time_s",
-              "min_obstacle_distance_m", "samples", "episode", "seed")
+    fields = (
+        "task_id",
+        "building",
+        "start",
+        "goal",
+        "outcome",
+        "time_s",
+        "min_obstacle_distance_m",
+        "samples",
+        "episode",
+        "seed",
+    )
     with open(tmp, "w") as fh:
         for e in sorted(episodes, key=lambda e: e["episode"]):
             fh.write(json.dumps({k: e[k] for k in fields}) + "\n")

@@ -63,9 +63,14 @@ def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
     robot = cfg.section("robot")
     if variant == "nodstb":
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
-    return {"robot": robot, "buildings": buildings, "resolution": cfg.buildings.resolution,
-            "tasks": cfg.section("tasks"), "values": cfg.section("values"),
-            "test_tasks": solves_test_tasks(cfg, variant)}
+    return {
+        "robot": robot,
+        "buildings": buildings,
+        "resolution": cfg.buildings.resolution,
+        "tasks": cfg.section("tasks"),
+        "values": cfg.section("values"),
+        "test_tasks": solves_test_tasks(cfg, variant),
+    }
 
 
 def solves_test_tasks(cfg: Config, variant: str) -> bool:
@@ -78,8 +83,12 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
     """All artifact keys for a config; `fingerprints` are the building entries' content hashes."""
     experts = list(dict.fromkeys(cfg.generate.experts + [e for _, e in trained_models(cfg)]))
     variants = sorted({EXPERT_VARIANT[e] for e in experts + evaluated_experts(cfg)} | {"dstb"})
-    values = {v: store.artifact("compute-values", values_semantic(cfg, v, fingerprints), {},
-                                VERSIONS["compute-values"]) for v in variants}
+    values = {
+        v: store.artifact(
+            "compute-values", values_semantic(cfg, v, fingerprints), {}, VERSIONS["compute-values"]
+        )
+        for v in variants
+    }
     gen_cfg = cfg.section("generate")
     gen_cfg.pop("experts")
     generate = {}
@@ -92,8 +101,9 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
     train = {}
     for head, expert in trained_models(cfg):
         semantic = {**train_cfg, "head": head}
-        train[(head, expert)] = store.artifact("train", semantic, {"generate": generate[expert].key},
-                                               VERSIONS["train"])
+        train[(head, expert)] = store.artifact(
+            "train", semantic, {"generate": generate[expert].key}, VERSIONS["train"]
+        )
     upstream = {f"model:{h}-{e}": a.key for (h, e), a in train.items()}
     upstream.update({f"values:{v}": a.key for v, a in values.items()})
     planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}

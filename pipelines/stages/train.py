@@ -28,32 +28,59 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
     manifest = common.require(data, f"the {expert} dataset", "reachnav generate")
     bad = damaged_units(data, manifest.get("units", {}))
     if bad:
-        raise StoreError(f"{data.path}: damaged shards {', '.join(bad)}; rerun `reachnav generate` "
-                         "to redo them before training")
+        raise StoreError(
+            f"{data.path}: damaged shards {', '.join(bad)}; rerun `reachnav generate` "
+            "to redo them before training"
+        )
     skip = common.finished(label, art, force)
     if skip:
         return skip
     shards = [str(data.path / s["path"]) for s in manifest["shards"] if s["samples"] > 0]
     if not shards:
-        raise StoreError(f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
-                         "see its episodes.jsonl")
+        raise StoreError(
+            f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
+            "see its episodes.jsonl"
+        )
     split = _split(cfg, manifest, shards)
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if cfg.train.batch_size % world:
-        raise ConfigError(f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
-                          f"batch: it must divide evenly among the {world} torchrun processes")
+        raise ConfigError(
+            f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
+            f"batch: it must divide evenly among the {world} torchrun processes"
+        )
     start = time.perf_counter()
     leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
     with art.lock() if leader else contextlib.nullcontext():
-        train_shards, val_shards = split.get("train_shards", shards), split.get("val_shards", shards)
-        summary = train(_spec(cfg, head, session.workers), train_shards, val_shards,
-                        manifest["normalization"], art.path, progress=session.progress, split=split)
+        train_shards, val_shards = (
+            split.get("train_shards", shards),
+            split.get("val_shards", shards),
+        )
+        summary = train(
+            _spec(cfg, head, session.workers),
+            train_shards,
+            val_shards,
+            manifest["normalization"],
+            art.path,
+            progress=session.progress,
+            split=split,
+        )
         if leader:
-            art.write_manifest({"head": head, "expert": expert, "model": MODEL_FILE, "summary": summary,
-                                "split": split}, cfg.to_dict(), {"generate": data.key})
+            art.write_manifest(
+                {
+                    "head": head,
+                    "expert": expert,
+                    "model": MODEL_FILE,
+                    "summary": summary,
+                    "split": split,
+                },
+                cfg.to_dict(),
+                {"generate": data.key},
+            )
     wall = time.perf_counter() - start
-    return (f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
-            f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}")
+    return (
+        f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
+        f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}"
+    )
 
 
 def _spec(cfg: Config, head: str, workers: int):
@@ -61,10 +88,19 @@ def _spec(cfg: Config, head: str, workers: int):
     from pipelines.learning.training import TrainSpec
 
     t = cfg.train
-    return TrainSpec(head=head, backbone=t.backbone, image_size=t.image_size, batch_size=t.batch_size,
-                     lr=t.lr, weight_decay=t.weight_decay, epochs=t.epochs, seed=t.seed,
-                     augment_prob=t.augment_prob, num_workers=max(0, workers - 1),
-                     backbone_weights=t.backbone_weights or None)
+    return TrainSpec(
+        head=head,
+        backbone=t.backbone,
+        image_size=t.image_size,
+        batch_size=t.batch_size,
+        lr=t.lr,
+        weight_decay=t.weight_decay,
+        epochs=t.epochs,
+        seed=t.seed,
+        augment_prob=t.augment_prob,
+        num_workers=max(0, workers - 1),
+        backbone_weights=t.backbone_weights or None,
+    )
 
 
 def _split(cfg: Config, manifest: dict, shards: list[str]) -> dict:

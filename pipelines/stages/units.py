@@ -41,8 +41,9 @@ class UnitReport:
     def line(self, stage: str, key: str) -> str:
         """The closing line of a stage."""
         per = self.seconds / self.done if self.done else 0.0
-        return (f"{stage} {key}: {self.done} units done, {self.skipped} skipped, "
-                f"{per:.2f} s per unit")
+        return (
+            f"{stage} {key}: {self.done} units done, {self.skipped} skipped, {per:.2f} s per unit"
+        )
 
 
 def execute_unit(fn: Callable, artifact: Artifact, unit: Unit) -> dict:
@@ -94,8 +95,16 @@ def read_unit(artifact: Artifact, name: str) -> dict:
     return json.loads((artifact.unit_path(name) / UNIT_SUMMARY).read_text())
 
 
-def run_units(fn: Callable, artifact: Artifact, units: list[Unit], *, workers: int = 1,
-              scheduler: str | None = None, progress: bool = True, desc: str = "") -> UnitReport:
+def run_units(
+    fn: Callable,
+    artifact: Artifact,
+    units: list[Unit],
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = True,
+    desc: str = "",
+) -> UnitReport:
     """Run the units not yet committed, skipping finished ones; results keyed by unit name."""
     report = UnitReport()
     todo = []
@@ -105,8 +114,14 @@ def run_units(fn: Callable, artifact: Artifact, units: list[Unit], *, workers: i
             report.results[unit.name] = read_unit(artifact, unit.name)
         else:
             todo.append(unit)
-    bar = tqdm(total=len(units), initial=report.skipped, desc=desc or artifact.stage, unit="unit",
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(units),
+        initial=report.skipped,
+        desc=desc or artifact.stage,
+        unit="unit",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     start, samples = time.perf_counter(), 0
     try:
         for name, result in _dispatch(fn, artifact, todo, workers, scheduler):
@@ -131,9 +146,12 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
             yield unit.name, execute_unit(fn, artifact, unit)
     else:
         ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                    initializer=_exit_with_parent,
-                                    initargs=(os.getpid(),)) as pool:
+        with cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_exit_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
             try:
                 for fut in cf.as_completed(futures):
@@ -172,8 +190,12 @@ def _dispatch_dask(fn, artifact, todo, scheduler):
     except ImportError:
         raise RuntimeError("--scheduler needs Dask: pip install 'reachnav[dask]'") from None
     with Client(scheduler) as client:
-        futures = {client.submit(execute_unit, fn, artifact, u, key=f"{artifact.key}-{u.name}",
-                                 pure=False): u.name for u in todo}
+        futures = {
+            client.submit(
+                execute_unit, fn, artifact, u, key=f"{artifact.key}-{u.name}", pure=False
+            ): u.name
+            for u in todo
+        }
         try:
             for fut in as_completed(futures):
                 yield futures[fut], fut.result()

@@ -51,8 +51,11 @@ def load_building(entry: dict, base_dir) -> Building:
     kind = _kind(entry)
     name = entry.get("name")
     if name is not None and name != "":
-        name = check_name(str(name) if isinstance(name, int) and not isinstance(name, bool)
-                          else name, f"building entry {entry!r}", "name")
+        name = check_name(
+            str(name) if isinstance(name, int) and not isinstance(name, bool) else name,
+            f"building entry {entry!r}",
+            "name",
+        )
     if kind == "procedural":
         spec = procedural_spec(entry)
         name = check_name(name or f"procedural-{spec.seed}", f"building entry {entry!r}", "name")
@@ -80,8 +83,10 @@ def procedural_spec(entry: dict) -> ProceduralSpec:
     known = {f.name for f in dataclasses.fields(ProceduralSpec)}
     unknown = sorted(set(fields) - known)
     if unknown:
-        raise MapError(f"building entry {entry!r}: unknown procedural field(s) {', '.join(unknown)}; "
-                       f"known: {', '.join(sorted(known))}")
+        raise MapError(
+            f"building entry {entry!r}: unknown procedural field(s) {', '.join(unknown)}; "
+            f"known: {', '.join(sorted(known))}"
+        )
     try:
         return ProceduralSpec(**fields)
     except (TypeError, ValueError) as err:
@@ -108,15 +113,19 @@ def building_fingerprint(entry: dict, base_dir) -> str:
 def _kind(entry) -> str:
     """The entry's source key; MapError naming the entry for anything else."""
     if not isinstance(entry, dict):
-        raise MapError(f"building entry {entry!r}: expected a mapping like {{procedural: {{seed: 0}}}}")
+        raise MapError(
+            f"building entry {entry!r}: expected a mapping like {{procedural: {{seed: 0}}}}"
+        )
     kinds = [k for k in SOURCES if k in entry]
     if len(kinds) != 1:
         raise MapError(f"building entry {entry!r}: expected exactly one of {', '.join(SOURCES)}")
     extra = sorted(set(entry) - {kinds[0], *ENTRY_KEYS[kinds[0]]})
     if extra:
         allowed = ", ".join(ENTRY_KEYS[kinds[0]])
-        raise MapError(f"building entry {entry!r}: unknown key(s) {', '.join(map(str, extra))}; "
-                       f"a {kinds[0]} entry also takes: {allowed}")
+        raise MapError(
+            f"building entry {entry!r}: unknown key(s) {', '.join(map(str, extra))}; "
+            f"a {kinds[0]} entry also takes: {allowed}"
+        )
     return kinds[0]
 
 
@@ -136,4 +145,3 @@ def _referenced_files(kind: str, path: Path) -> list[Path]:
     if kind == "rosmap":
         return [path, read_metadata(path)["image"]]
     return [path]
-

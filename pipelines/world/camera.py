@@ -15,7 +15,9 @@ import trimesh
 from pipelines.world.camera_model import CameraSpec
 
 AMBIENT = 0.5
-SUN = np.array([0.3, 0.15, 0.94]) / np.linalg.norm([0.3, 0.15, 0.94])  # world direction towards the light
+SUN = np.array([0.3, 0.15, 0.94]) / np.linalg.norm(
+    [0.3, 0.15, 0.94]
+)  # world direction towards the light
 BACKGROUND = (0.2, 0.2, 0.2, 1.0)
 Z_NEAR_M, Z_FAR_M = 0.02, 200.0
 MAX_CACHED_RENDERERS = 4
@@ -100,12 +102,21 @@ class Renderer:
 
     _live = 0  # open renderers in this process: they share one EGL display
 
-    def __init__(self, scene: trimesh.Scene, spec: CameraSpec = DEFAULT_SPEC, depth: bool = False, lit: bool = True):
+    def __init__(
+        self,
+        scene: trimesh.Scene,
+        spec: CameraSpec = DEFAULT_SPEC,
+        depth: bool = False,
+        lit: bool = True,
+    ):
         self.spec = spec
         self.depth = depth
         self._scene = pyrender_scene(scene, lit)
         camera = pyrender.PerspectiveCamera(
-            yfov=np.radians(spec.fov_deg), aspectRatio=spec.width / spec.height, znear=Z_NEAR_M, zfar=Z_FAR_M
+            yfov=np.radians(spec.fov_deg),
+            aspectRatio=spec.width / spec.height,
+            znear=Z_NEAR_M,
+            zfar=Z_FAR_M,
         )
         self._camera = self._scene.add(camera, pose=camera_pose(spec, 0.0, 0.0, 0.0))
         self._all_meshes = {node: 255 for node in self._scene.mesh_nodes}

@@ -47,7 +47,9 @@ class CameraSpec:
 
     def floor_to_pixel(self, xy: np.ndarray) -> np.ndarray:
         """Pixel coordinates (N x 2: u, v) of floor points (N x 2, robot frame); NaN behind the camera."""
-        p = np.column_stack([xy[..., 0].ravel(), xy[..., 1].ravel(), np.full(xy[..., 0].size, -self.height_m)])
+        p = np.column_stack(
+            [xy[..., 0].ravel(), xy[..., 1].ravel(), np.full(xy[..., 0].size, -self.height_m)]
+        )
         t = np.radians(self.tilt_deg)
         depth = p @ np.array([np.cos(t), 0.0, -np.sin(t)])
         down = p @ np.array([-np.sin(t), 0.0, -np.cos(t)])
@@ -61,4 +63,9 @@ class CameraSpec:
     def sees(self, xy: np.ndarray) -> np.ndarray:
         """True for floor points (robot frame) that fall inside the image."""
         uv = self.floor_to_pixel(xy)
-        return (uv[..., 0] >= 0) & (uv[..., 0] <= self.width) & (uv[..., 1] >= 0) & (uv[..., 1] <= self.height)
+        return (
+            (uv[..., 0] >= 0)
+            & (uv[..., 0] <= self.width)
+            & (uv[..., 1] >= 0)
+            & (uv[..., 1] <= self.height)
+        )

@@ -23,9 +23,15 @@ def default_up_axis(path) -> str:
     return "y" if Path(path).suffix.lower() in Y_UP_SUFFIXES else "z"
 
 
-def load_mesh_building(path, resolution: float = 0.05, band=(0.10, 1.10), up_axis: str | None = None,
-                       floor_z: float | None = None, robot_radius: float = ROBOT_RADIUS,
-                       name: str | None = None) -> tuple[OccupancyMap, trimesh.Scene]:
+def load_mesh_building(
+    path,
+    resolution: float = 0.05,
+    band=(0.10, 1.10),
+    up_axis: str | None = None,
+    floor_z: float | None = None,
+    robot_radius: float = ROBOT_RADIUS,
+    name: str | None = None,
+) -> tuple[OccupancyMap, trimesh.Scene]:
     """Occupancy of a mesh building and the scene moved to z-up with the floor at z = 0.
 
     `up_axis` defaults to the format's (default_up_axis); a default that makes the building
@@ -51,11 +57,14 @@ def load_mesh_building(path, resolution: float = 0.05, band=(0.10, 1.10), up_axi
     triangles[..., 2] -= floor
     occupied, unknown, origin = rasterise(triangles, resolution, band)
     if not occupied.any():
-        raise MapError(f"{path}: no geometry between {band[0]} and {band[1]} m above the floor "
-                       f"(z = {floor:.3f}, up axis {up_axis})")
+        raise MapError(
+            f"{path}: no geometry between {band[0]} and {band[1]} m above the floor "
+            f"(z = {floor:.3f}, up axis {up_axis})"
+        )
     try:
-        omap = OccupancyMap(occupied, resolution, origin, robot_radius, unknown,
-                            name=str(name or path.stem))
+        omap = OccupancyMap(
+            occupied, resolution, origin, robot_radius, unknown, name=str(name or path.stem)
+        )
     except MapError as err:
         raise MapError(f"{path}: {err}") from None
     return omap, scene
@@ -69,7 +78,8 @@ def _check_not_a_side_view(triangles: np.ndarray, path: Path, up_axis: str) -> N
         raise MapError(
             f"{path}: read {up_axis}-up (the default for {path.suffix} files) the mesh is "
             f"{size[2]:.2f} m tall on a {size[0]:.2f} x {size[1]:.2f} m footprint, a side view; "
-            f"set up_axis: {other} in its building entry (or up_axis: {up_axis} to keep it)")
+            f"set up_axis: {other} in its building entry (or up_axis: {up_axis} to keep it)"
+        )
 
 
 def _load_scene(path: Path) -> trimesh.Scene:
@@ -79,7 +89,9 @@ def _load_scene(path: Path) -> trimesh.Scene:
     try:
         return trimesh.load(path, force="scene")
     except Exception as err:  # noqa: BLE001 -- trimesh raises many types for bad files
-        raise MapError(f"{path}: not a readable OBJ, PLY or GLB mesh ({type(err).__name__}: {err})") from None
+        raise MapError(
+            f"{path}: not a readable OBJ, PLY or GLB mesh ({type(err).__name__}: {err})"
+        ) from None
 
 
 def _triangles(scene: trimesh.Scene, path: Path) -> np.ndarray:
@@ -90,7 +102,9 @@ def _triangles(scene: trimesh.Scene, path: Path) -> np.ndarray:
     return np.concatenate([m.triangles for m in meshes]).astype(np.float64)
 
 
-def rasterise(triangles: np.ndarray, resolution: float, band) -> tuple[np.ndarray, np.ndarray, tuple]:
+def rasterise(
+    triangles: np.ndarray, resolution: float, band
+) -> tuple[np.ndarray, np.ndarray, tuple]:
     """Occupied and unknown grids and the grid origin for z-up triangles with the floor at 0."""
     xy = triangles[..., :2].reshape(-1, 2) / resolution
     # snap to the global lattice of cells, so float noise in vertices cannot move the grid
@@ -99,7 +113,9 @@ def rasterise(triangles: np.ndarray, resolution: float, band) -> tuple[np.ndarra
     lo_xy = lo_cell * resolution
     occupied = np.zeros((ny, nx), bool)
     cover = np.zeros((ny, nx), bool)
-    _mark_triangles(triangles, float(band[0]), float(band[1]), lo_xy[0], lo_xy[1], resolution, occupied)
+    _mark_triangles(
+        triangles, float(band[0]), float(band[1]), lo_xy[0], lo_xy[1], resolution, occupied
+    )
     _mark_triangles(triangles, -np.inf, np.inf, lo_xy[0], lo_xy[1], resolution, cover)
     occupied = _fill_solids(occupied, resolution)
     footprint = ndimage.binary_fill_holes(cover | occupied)

@@ -37,9 +37,13 @@ class OccupancyMap:
 
     def __post_init__(self):
         if self.occupied.ndim != 2 or self.occupied.dtype != bool:
-            raise MapError(f"{self.name}: occupancy must be a 2D boolean grid, got {self.occupied.dtype} {self.occupied.shape}")
+            raise MapError(
+                f"{self.name}: occupancy must be a 2D boolean grid, got {self.occupied.dtype} {self.occupied.shape}"
+            )
         if not self.free.any():
-            raise MapError(f"{self.name}: the map has no free space once obstacles are dilated by {self.robot_radius} m")
+            raise MapError(
+                f"{self.name}: the map has no free space once obstacles are dilated by {self.robot_radius} m"
+            )
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -84,7 +88,9 @@ class OccupancyMap:
         """x coordinates of the columns and y coordinates of the rows."""
         ny, nx = self.shape
         x0, y0 = self.origin
-        return x0 + (np.arange(nx) + 0.5) * self.resolution, y0 + (np.arange(ny) + 0.5) * self.resolution
+        return x0 + (np.arange(nx) + 0.5) * self.resolution, y0 + (
+            np.arange(ny) + 0.5
+        ) * self.resolution
 
     def to_cell(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Integer (iy, ix) of the cells holding points (N x 2); may lie outside the grid."""

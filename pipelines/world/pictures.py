@@ -11,7 +11,11 @@ from pipelines.world.occupancy import OccupancyMap
 
 FREE_RGB = (255, 255, 255)
 OBSTACLE_RGB = (0, 0, 0)
-DILATION_RGB = (170, 170, 170)  # cells the robot centre may not reach although they are not obstacles
+DILATION_RGB = (
+    170,
+    170,
+    170,
+)  # cells the robot centre may not reach although they are not obstacles
 UNKNOWN_RGB = (120, 150, 200)
 STRIP_GAP_PX = 4
 MIN_CLEARANCE_M = 0.3
@@ -46,7 +50,9 @@ def save_png(path, image: np.ndarray) -> Path:
     path = Path(path)
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim not in (2, 3):
-        raise ValueError(f"{path}: expected a uint8 H x W (x 3) image, got {image.dtype} {image.shape}")
+        raise ValueError(
+            f"{path}: expected a uint8 H x W (x 3) image, got {image.dtype} {image.shape}"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(image).save(path, format="PNG")
     return path
@@ -76,8 +82,12 @@ def _open_distance(map: OccupancyMap, xy: np.ndarray, headings: np.ndarray) -> n
     return blocked_at * map.resolution
 
 
-LEGEND = {"free": FREE_RGB, "obstacle": OBSTACLE_RGB,
-          "too close for the robot's centre": DILATION_RGB, "unknown": UNKNOWN_RGB}
+LEGEND = {
+    "free": FREE_RGB,
+    "obstacle": OBSTACLE_RGB,
+    "too close for the robot's centre": DILATION_RGB,
+    "unknown": UNKNOWN_RGB,
+}
 
 
 def _legend_patches(map: OccupancyMap) -> list:
@@ -102,12 +112,21 @@ def building_overview(building_map: OccupancyMap, renderer, poses: np.ndarray, o
     top.imshow(occupancy_picture(building_map), extent=(x0, x1, y0, y1), interpolation="nearest")
     arrow = 0.05 * max(x1 - x0, y1 - y0)
     for k, (x, y, phi) in enumerate(poses):
-        top.annotate("", (x + arrow * np.cos(phi), y + arrow * np.sin(phi)), (x, y),
-                     arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2})
+        top.annotate(
+            "",
+            (x + arrow * np.cos(phi), y + arrow * np.sin(phi)),
+            (x, y),
+            arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2},
+        )
         top.text(x, y, str(k), color="tab:red", fontsize=10, ha="right", va="top")
     top.set(title=building_map.name, xlabel="x (m)", ylabel="y (m)")
-    top.legend(handles=_legend_patches(building_map), loc="upper left", bbox_to_anchor=(1.01, 1.0),
-               fontsize=8, frameon=False)
+    top.legend(
+        handles=_legend_patches(building_map),
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        fontsize=8,
+        frameon=False,
+    )
     bottom.imshow(strip)
     bottom.set_axis_off()
     bottom.set_title("camera views " + "  ".join(str(k) for k in range(len(poses))))

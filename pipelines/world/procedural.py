@@ -47,8 +47,10 @@ class ProceduralSpec:
             object.__setattr__(self, name, self._pair(name, getattr(self, name)))
         fraction = self.narrow_door_fraction
         if isinstance(fraction, bool) or not isinstance(fraction, Real):
-            raise MapError(f"procedural spec (seed {self.seed}): narrow_door_fraction must be a "
-                           f"number in [0, 1], got {fraction!r}")
+            raise MapError(
+                f"procedural spec (seed {self.seed}): narrow_door_fraction must be a "
+                f"number in [0, 1], got {fraction!r}"
+            )
         object.__setattr__(self, "narrow_door_fraction", float(fraction))
         for problem in self._problems():
             raise MapError(f"procedural spec (seed {self.seed}): {problem}")
@@ -62,8 +64,10 @@ class ProceduralSpec:
                 raise TypeError(name)
             lo, hi = (float(v) for v in value)
         except (TypeError, ValueError):
-            raise MapError(f"procedural spec (seed {self.seed}): {name} must be a pair of numbers "
-                           f"(low, high), got {value!r}") from None
+            raise MapError(
+                f"procedural spec (seed {self.seed}): {name} must be a pair of numbers "
+                f"(low, high), got {value!r}"
+            ) from None
         return lo, hi
 
     def door_ranges(self) -> dict[str, tuple[float, float]]:
@@ -82,19 +86,26 @@ class ProceduralSpec:
         for name in ("door_width_m", "narrow_door_m"):
             lo, hi = getattr(self, name)
             if not lo <= hi or (name in ranges and lo < body):
-                yield (f"{name} {getattr(self, name)} must be ordered and at least the robot's width "
-                       f"plus two cells ({body:.2f} m)")
+                yield (
+                    f"{name} {getattr(self, name)} must be ordered and at least the robot's width "
+                    f"plus two cells ({body:.2f} m)"
+                )
         lo, hi = min(r[0] for r in ranges.values()), max(r[1] for r in ranges.values())
         if self.min_room_m < hi + 2 * CORNER_MARGIN_M or self.max_room_m < self.min_room_m:
             yield f"need max_room_m >= min_room_m >= widest door ({hi} m) + {2 * CORNER_MARGIN_M} m"
         if min(self.width_m, self.height_m) < self.min_room_m + 2 * self.wall_thickness_m:
             yield f"a {self.width_m} x {self.height_m} m building cannot hold one {self.min_room_m} m room"
-        if not 0.0 <= self.clutter_density < 1.0 or not 0 < self.furniture_m[0] <= self.furniture_m[1]:
+        if (
+            not 0.0 <= self.clutter_density < 1.0
+            or not 0 < self.furniture_m[0] <= self.furniture_m[1]
+        ):
             yield "need 0 <= clutter_density < 1 and 0 < furniture_m[0] <= furniture_m[1]"
         c_lo, c_hi = self.corridor_width_m
         if self.corridor and not lo <= c_lo <= c_hi:
-            yield (f"corridor_width_m {self.corridor_width_m} must be ordered and at least the "
-                   f"narrowest door ({lo} m)")
+            yield (
+                f"corridor_width_m {self.corridor_width_m} must be ordered and at least the "
+                f"narrowest door ({lo} m)"
+            )
 
 
 @dataclass(frozen=True)
@@ -135,11 +146,18 @@ def generate_floor_plan(spec: ProceduralSpec) -> tuple[np.ndarray, np.ndarray]:
     return occupied, labels
 
 
-def procedural_map(spec: ProceduralSpec, name: str | None = None) -> tuple[OccupancyMap, np.ndarray]:
+def procedural_map(
+    spec: ProceduralSpec, name: str | None = None
+) -> tuple[OccupancyMap, np.ndarray]:
     """The plan for `spec` as an OccupancyMap with origin (0, 0), and its room labels."""
     occupied, labels = generate_floor_plan(spec)
-    omap = OccupancyMap(occupied, spec.resolution, (0.0, 0.0), spec.robot_radius,
-                        name=name or f"procedural-{spec.seed}")
+    omap = OccupancyMap(
+        occupied,
+        spec.resolution,
+        (0.0, 0.0),
+        spec.robot_radius,
+        name=name or f"procedural-{spec.seed}",
+    )
     return omap, labels
 
 
@@ -150,12 +168,21 @@ def _to_cells(spec: ProceduralSpec) -> _Cells:
     def pair(metres):
         return n(metres[0]), n(metres[1])
 
-    return _Cells(n(spec.wall_thickness_m), n(spec.min_room_m), n(spec.max_room_m),
-                  pair(spec.door_width_m), pair(spec.narrow_door_m), spec.narrow_door_fraction,
-                  n(CORNER_MARGIN_M), pair(spec.corridor_width_m), pair(spec.furniture_m))
+    return _Cells(
+        n(spec.wall_thickness_m),
+        n(spec.min_room_m),
+        n(spec.max_room_m),
+        pair(spec.door_width_m),
+        pair(spec.narrow_door_m),
+        spec.narrow_door_fraction,
+        n(CORNER_MARGIN_M),
+        pair(spec.corridor_width_m),
+        pair(spec.furniture_m),
+    )
 
 
 # Rectangles are (x0, y0, x1, y1) half-open cell ranges; rooms and doors are the free rectangles.
+
 
 def _layout(rng, nx: int, ny: int, c: _Cells, corridor: bool) -> tuple[list, list, list]:
     """Room rectangles (corridor first when there is one), door rectangles, rooms to furnish."""
@@ -207,7 +234,7 @@ def _split(rng, rect, c: _Cells, doors: list) -> list:
     w, h = x1 - x0, y1 - y0
     if max(w, h) <= c.max_room and rng.random() < 0.5:
         return [rect]
-    for axis in ((0, 1) if w >= h else (1, 0)):
+    for axis in (0, 1) if w >= h else (1, 0):
         cut = _cut_position(rng, rect, axis, c, doors)
         if cut is None:
             continue
@@ -281,7 +308,7 @@ def _add_clutter(rng, walls, labels, rooms, doors, c: _Cells, spec: ProceduralSp
     keepout = np.zeros(walls.shape, bool)
     k = round(DOOR_KEEPOUT_M / spec.resolution)
     for x0, y0, x1, y1 in doors:
-        keepout[max(0, y0 - k):y1 + k, max(0, x0 - k):x1 + k] = True
+        keepout[max(0, y0 - k) : y1 + k, max(0, x0 - k) : x1 + k] = True
     mean_area = np.mean(c.furniture) ** 2
     occ = walls.copy()
     for room in rooms:
@@ -296,7 +323,7 @@ def _clear_block(rng, room, keepout, c: _Cells):
     """A furniture block in `room` clear of the door keep-outs, or None after a few tries."""
     for _ in range(CLUTTER_TRIES):
         block = _furniture_block(rng, room, c)
-        if block is not None and not keepout[block[1]:block[3], block[0]:block[2]].any():
+        if block is not None and not keepout[block[1] : block[3], block[0] : block[2]].any():
             return block
     return None
 
@@ -342,7 +369,7 @@ def _room_joined(occ, room, labels, spec: ProceduralSpec) -> bool:
     """
     m = int(np.ceil(spec.robot_radius / spec.resolution)) + 2
     x0, y0, x1, y1 = room
-    win = np.s_[max(0, y0 - m):y1 + m, max(0, x0 - m):x1 + m]
+    win = np.s_[max(0, y0 - m) : y1 + m, max(0, x0 - m) : x1 + m]
     face = (ndimage.distance_transform_edt(~occ[win]) - 0.5) * spec.resolution  # as OccupancyMap
     free = face > spec.robot_radius
     mine = free & (labels[win] == labels[y0, x0])
@@ -355,5 +382,7 @@ def _check_connected(occupied: np.ndarray, labels: np.ndarray, spec: ProceduralS
     _, count = ndimage.label(omap.free)
     missing = set(range(labels.max() + 1)) - set(np.unique(labels[omap.free]).tolist())
     if count != 1 or missing:
-        raise MapError(f"procedural seed {spec.seed}: free space has {count} components, "
-                       f"rooms without free space {sorted(missing)}")
+        raise MapError(
+            f"procedural seed {spec.seed}: free space has {count} components, "
+            f"rooms without free space {sorted(missing)}"
+        )

@@ -18,7 +18,9 @@ IMAGE_FORMATS = ("PPM", "PNG")  # Pillow names PGM files PPM
 PAD = 1  # cells of unknown space added around the image: beyond the map nothing was observed
 
 
-def load_rosmap(yaml_path, robot_radius: float = ROBOT_RADIUS, name: str | None = None) -> OccupancyMap:
+def load_rosmap(
+    yaml_path, robot_radius: float = ROBOT_RADIUS, name: str | None = None
+) -> OccupancyMap:
     """Load a map_server map: occupied and unknown grids, flipped so that row iy grows with y.
 
     The grid gets a ring of `PAD` unknown cells around the image (origin shifted by -PAD cells),
@@ -35,8 +37,9 @@ def load_rosmap(yaml_path, robot_radius: float = ROBOT_RADIUS, name: str | None 
     res = meta["resolution"]
     origin = (meta["origin"][0] - PAD * res, meta["origin"][1] - PAD * res)
     try:
-        return OccupancyMap(occupied, res, origin, robot_radius, unknown,
-                            name=str(name or yaml_path.stem))
+        return OccupancyMap(
+            occupied, res, origin, robot_radius, unknown, name=str(name or yaml_path.stem)
+        )
     except MapError as err:
         raise MapError(f"{yaml_path}: {err}") from None
 
@@ -77,8 +80,10 @@ def _check(meta: dict) -> None:
     if meta["mode"] not in MODES:
         raise ValueError(f"mode must be one of {', '.join(MODES)}, got {meta['mode']!r}")
     meta["negate"] = int(meta["negate"])
-    meta["occupied_thresh"], meta["free_thresh"] = (float(meta["occupied_thresh"]),
-                                                    float(meta["free_thresh"]))
+    meta["occupied_thresh"], meta["free_thresh"] = (
+        float(meta["occupied_thresh"]),
+        float(meta["free_thresh"]),
+    )
     if not 0.0 <= meta["free_thresh"] <= meta["occupied_thresh"] <= 1.0:
         raise ValueError("need 0 <= free_thresh <= occupied_thresh <= 1")
 
@@ -112,7 +117,9 @@ def _grey_alpha(img: Image.Image) -> tuple[np.ndarray, np.ndarray | None]:
     return (a.mean(axis=-1) if a.ndim == 3 else a), None
 
 
-def classify(pixels: tuple[np.ndarray, np.ndarray | None], meta: dict) -> tuple[np.ndarray, np.ndarray]:
+def classify(
+    pixels: tuple[np.ndarray, np.ndarray | None], meta: dict
+) -> tuple[np.ndarray, np.ndarray]:
     """Occupied and unknown masks (image orientation) by map_server's rules for the map's mode."""
     grey, alpha = pixels
     if meta["negate"]:

@@ -13,7 +13,9 @@ WALL_HEIGHT_M = 2.5
 FURNITURE_HEIGHT_M = (0.5, 1.0)
 FURNITURE_MAX_AREA_M2 = 2.0
 FLOOR_TILE_M = 1.0
-TILE_CONTRAST = 0.07  # floor tiles alternate +-7 % brightness: a texture cue for distance and motion
+TILE_CONTRAST = (
+    0.07  # floor tiles alternate +-7 % brightness: a texture cue for distance and motion
+)
 
 # HSV ranges (hue is always uniform): floors mid-dark and muted, walls light and pale, furniture saturated.
 # Value ranges keep every wall brighter than every floor even after the camera's shading (0.69-0.97).
@@ -42,8 +44,10 @@ def grid_rectangles(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rows, starts, ends, run_keys = rows[order], starts[order], ends[order], run_keys[order]
     new = np.ones(rows.size, bool)
     new[1:] = (
-        (run_keys[1:] != run_keys[:-1]) | (starts[1:] != starts[:-1])
-        | (ends[1:] != ends[:-1]) | (rows[1:] != rows[:-1] + 1)
+        (run_keys[1:] != run_keys[:-1])
+        | (starts[1:] != starts[:-1])
+        | (ends[1:] != ends[:-1])
+        | (rows[1:] != rows[:-1] + 1)
     )
     first = np.flatnonzero(new)
     last = np.append(first[1:] - 1, rows.size - 1)
@@ -64,17 +68,23 @@ def boxes_mesh(lo: np.ndarray, hi: np.ndarray, colors: np.ndarray) -> trimesh.Tr
     verts = lo[:, None, :] + unit_v[None] * (hi - lo)[:, None, :]
     faces = unit_f[None] + len(unit_v) * np.arange(len(lo))[:, None, None]
     face_colors = np.repeat(_rgba(colors), len(unit_f), axis=0)
-    return trimesh.Trimesh(verts.reshape(-1, 3), faces.reshape(-1, 3), face_colors=face_colors, process=False)
+    return trimesh.Trimesh(
+        verts.reshape(-1, 3), faces.reshape(-1, 3), face_colors=face_colors, process=False
+    )
 
 
 def quads_mesh(lo: np.ndarray, hi: np.ndarray, colors: np.ndarray) -> trimesh.Trimesh:
     """Upward-facing floor quads at z = 0 from corners lo, hi (R x 2), one colour each (R x 3 uint8)."""
     x0, y0, x1, y1 = lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]
     z = np.zeros_like(x0)
-    verts = np.stack([np.column_stack(c) for c in ((x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z))], axis=1)
+    verts = np.stack(
+        [np.column_stack(c) for c in ((x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z))], axis=1
+    )
     faces = np.array([[0, 1, 2], [0, 2, 3]])[None] + 4 * np.arange(len(lo))[:, None, None]
     face_colors = np.repeat(_rgba(colors), 2, axis=0)
-    return trimesh.Trimesh(verts.reshape(-1, 3), faces.reshape(-1, 3), face_colors=face_colors, process=False)
+    return trimesh.Trimesh(
+        verts.reshape(-1, 3), faces.reshape(-1, 3), face_colors=face_colors, process=False
+    )
 
 
 def _rgba(colors: np.ndarray) -> np.ndarray:
@@ -96,7 +106,9 @@ def region_labels(map: OccupancyMap, rooms: np.ndarray | None) -> np.ndarray:
     else:
         labels = np.asarray(rooms)
         if labels.shape != map.shape:
-            raise MapError(f"{map.name}: rooms grid has shape {labels.shape}, expected the map's {map.shape}")
+            raise MapError(
+                f"{map.name}: rooms grid has shape {labels.shape}, expected the map's {map.shape}"
+            )
         labels = labels.astype(np.int64)
     if not (labels >= 0).any():
         return np.zeros(map.shape, np.int64)
@@ -104,7 +116,9 @@ def region_labels(map: OccupancyMap, rooms: np.ndarray | None) -> np.ndarray:
     return labels[idx[0], idx[1]]
 
 
-def furniture_components(map: OccupancyMap, max_area_m2: float, rooms: np.ndarray | None = None) -> np.ndarray:
+def furniture_components(
+    map: OccupancyMap, max_area_m2: float, rooms: np.ndarray | None = None
+) -> np.ndarray:
     """Component id (>= 0) of furniture cells, -1 elsewhere.
 
     With room labels, furniture is the blocked cells inside a room (label >= 0; walls are -1);
@@ -129,7 +143,10 @@ def _tile_parity(map: OccupancyMap, tile_m: float) -> np.ndarray:
     if tile_m <= 0:
         return np.zeros(map.shape, np.int64)
     xs, ys = map.cell_centers()
-    return (np.floor(xs / tile_m).astype(np.int64)[None, :] + np.floor(ys / tile_m).astype(np.int64)[:, None]) % 2
+    return (
+        np.floor(xs / tile_m).astype(np.int64)[None, :]
+        + np.floor(ys / tile_m).astype(np.int64)[:, None]
+    ) % 2
 
 
 def _world_xy(map: OccupancyMap, rects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,7 +208,9 @@ def extrude(
     furniture_heights = rng.uniform(*FURNITURE_HEIGHT_M, n_furniture)
 
     scene = trimesh.Scene()
-    scene.add_geometry(floor_mesh(map, labels, floor_colors, tile_m), geom_name="floor", node_name="floor")
+    scene.add_geometry(
+        floor_mesh(map, labels, floor_colors, tile_m), geom_name="floor", node_name="floor"
+    )
     walls = np.where(map.blocked & (furniture < 0), labels, -1)
     wall_mesh = block_mesh(map, walls, wall_colors, np.full(n_rooms, wall_height_m))
     if wall_mesh is not None:
@@ -199,7 +218,11 @@ def extrude(
     furniture_mesh = block_mesh(map, furniture, furniture_colors, furniture_heights)
     if furniture_mesh is not None:
         scene.add_geometry(furniture_mesh, geom_name="furniture", node_name="furniture")
-    scene.metadata["colors"] = {"floor": floor_colors, "wall": wall_colors, "furniture": furniture_colors}
+    scene.metadata["colors"] = {
+        "floor": floor_colors,
+        "wall": wall_colors,
+        "furniture": furniture_colors,
+    }
     scene.metadata["room_labels"] = room_labels
     scene.metadata["furniture_heights_m"] = furniture_heights
     scene.metadata["wall_height_m"] = wall_height_m

@@ -73,9 +73,20 @@ def test_episode_errors_name_the_field(episode):
         episode_metrics(ep)
 
 
-@pytest.mark.parametrize("d, expected", [(0.0, "hard"), (0.1999, "hard"), (0.2, "medium"),
-                                         (0.25, "medium"), (0.3, "medium"), (0.3001, "easy"),
-                                         (2.0, "easy"), (None, None), (float("nan"), None)])
+@pytest.mark.parametrize(
+    "d, expected",
+    [
+        (0.0, "hard"),
+        (0.1999, "hard"),
+        (0.2, "medium"),
+        (0.25, "medium"),
+        (0.3, "medium"),
+        (0.3001, "easy"),
+        (2.0, "easy"),
+        (None, None),
+        (float("nan"), None),
+    ],
+)
 def test_difficulty_bin_edges(d, expected):
     assert difficulty_bin(d) == expected
 
@@ -103,19 +114,30 @@ def test_success_by_difficulty(three_agents):
     one_of_one = pytest.approx([20.6549, 100.0], abs=1e-3)  # Wilson 95%, 1 of 1
     assert c["hard"] == {"success_pct": 100.0, "n": 1, "n_success": 1, "ci95_pct": one_of_one}
     # task 1 collided, task 2 solved
-    assert c["medium"] == {"success_pct": 50.0, "n": 2, "n_success": 1,
-                           "ci95_pct": pytest.approx([9.4531, 90.5469], abs=1e-3)}
+    assert c["medium"] == {
+        "success_pct": 50.0,
+        "n": 2,
+        "n_success": 1,
+        "ci95_pct": pytest.approx([9.4531, 90.5469], abs=1e-3),
+    }
     assert c["easy"] == {"success_pct": 100.0, "n": 1, "n_success": 1, "ci95_pct": one_of_one}
     assert c["unbinned"] == 1
     assert agg["agents"]["B"]["by_difficulty"]["hard"] == {
-        "success_pct": 0.0, "n": 1, "n_success": 0,
-        "ci95_pct": pytest.approx([0.0, 79.3451], abs=1e-3)}
+        "success_pct": 0.0,
+        "n": 1,
+        "n_success": 0,
+        "ci95_pct": pytest.approx([0.0, 79.3451], abs=1e-3),
+    }
 
 
 def test_empty_bin_has_no_rate_and_no_interval(three_agents):
     agg = aggregate(three_agents, {0: 0.5, 1: 0.5, 2: 0.5, 3: 0.5, 4: 0.5})
-    assert agg["agents"]["A"]["by_difficulty"]["hard"] == {"success_pct": None, "n": 0,
-                                                           "n_success": 0, "ci95_pct": None}
+    assert agg["agents"]["A"]["by_difficulty"]["hard"] == {
+        "success_pct": None,
+        "n": 0,
+        "n_success": 0,
+        "ci95_pct": None,
+    }
     assert agg["agents"]["A"]["by_difficulty"]["easy"]["n"] == 5
 
 
@@ -146,12 +168,24 @@ def test_smoothness_set_excludes_experts(episode):
     # The networks both solve tasks 1 and 2; the expert fails task 2 and solves 3, 4 that the
     # networks failed. Intersecting over all agents would leave only task 1.
     runs = {
-        "N1": [episode(1, "success", 10.0), episode(2, "success", 20.0),
-               episode(3, "collision", 5.0), episode(4, "success", 40.0)],
-        "N2": [episode(1, "success", 12.0), episode(2, "success", 22.0),
-               episode(3, "timeout", 80.0), episode(4, "collision", 3.0)],
-        "expert-reachability": [episode(1, "success", 8.0), episode(2, "timeout", 80.0),
-                                episode(3, "success", 9.0), episode(4, "success", 9.5)],
+        "N1": [
+            episode(1, "success", 10.0),
+            episode(2, "success", 20.0),
+            episode(3, "collision", 5.0),
+            episode(4, "success", 40.0),
+        ],
+        "N2": [
+            episode(1, "success", 12.0),
+            episode(2, "success", 22.0),
+            episode(3, "timeout", 80.0),
+            episode(4, "collision", 3.0),
+        ],
+        "expert-reachability": [
+            episode(1, "success", 8.0),
+            episode(2, "timeout", 80.0),
+            episode(3, "success", 9.0),
+            episode(4, "success", 9.5),
+        ],
     }
     agg = aggregate(runs)
     assert agg["common_success_agents"] == ["N1", "N2"]
@@ -160,12 +194,15 @@ def test_smoothness_set_excludes_experts(episode):
     assert agg["agents"]["N2"]["time_s"] == pytest.approx({"mean": 17.0, "std": 5.0, "n": 2})
     # the expert's timeout on task 2 is not averaged in: only task 1, which it solved
     assert agg["agents"]["expert-reachability"]["time_s"] == pytest.approx(
-        {"mean": 8.0, "std": 0.0, "n": 1})
+        {"mean": 8.0, "std": 0.0, "n": 1}
+    )
 
 
 def test_smoothness_set_of_experts_only(episode):
-    runs = {"expert-a": [episode(1, "success", 10.0), episode(2, "success", 30.0)],
-            "expert-b": [episode(1, "success", 20.0), episode(2, "collision", 2.0)]}
+    runs = {
+        "expert-a": [episode(1, "success", 10.0), episode(2, "success", 30.0)],
+        "expert-b": [episode(1, "success", 20.0), episode(2, "collision", 2.0)],
+    }
     agg = aggregate(runs)
     assert agg["common_success_agents"] == ["expert-a", "expert-b"]
     assert agg["common_task_ids"] == ["1"]
@@ -187,8 +224,14 @@ def paired_runs(episode):
         "H": "S C C S T C -",
         "X": "C S S S C - -",
     }
-    return {a: [episode(t + 1, {"S": "success", "C": "collision", "T": "timeout"}[o])
-                for t, o in enumerate(row.split()) if o != "-"] for a, row in spec.items()}
+    return {
+        a: [
+            episode(t + 1, {"S": "success", "C": "collision", "T": "timeout"}[o])
+            for t, o in enumerate(row.split())
+            if o != "-"
+        ]
+        for a, row in spec.items()
+    }
 
 
 def test_paired_counts(paired_runs):
@@ -199,25 +242,62 @@ def test_paired_counts(paired_runs):
     h, x = pairs["against"]["H"], pairs["against"]["X"]
     # R vs H on tasks 1-6: both {1}, R only {2, 3, 6}, H only {4}, neither {5}
     assert {k: h[k] for k in ("n_tasks", "both", "reference_only", "other_only", "neither")} == {
-        "n_tasks": 6, "both": 1, "reference_only": 3, "other_only": 1, "neither": 1}
+        "n_tasks": 6,
+        "both": 1,
+        "reference_only": 3,
+        "other_only": 1,
+        "neither": 1,
+    }
     assert h["difference_pct"] == pytest.approx(100 * (4 / 6 - 2 / 6))
     assert h["p_value"] == pytest.approx(2 * (1 + 4) / 2**4)  # b=3, c=1: 0.625
     # R vs X on tasks 1-5 only: both {2, 3}, R only {1}, X only {4}, neither {5}
     assert {k: x[k] for k in ("n_tasks", "both", "reference_only", "other_only", "neither")} == {
-        "n_tasks": 5, "both": 2, "reference_only": 1, "other_only": 1, "neither": 1}
+        "n_tasks": 5,
+        "both": 2,
+        "reference_only": 1,
+        "other_only": 1,
+        "neither": 1,
+    }
     assert x["difference_pct"] == pytest.approx(0.0) and x["p_value"] == 1.0
     # per bin: hard {1, 2}, medium {3, 4}, easy {5, 6} (7 is not shared)
     hb = h["by_difficulty"]
-    assert hb["hard"] == {"n_tasks": 2, "both": 1, "reference_only": 1, "other_only": 0,
-                          "neither": 0, "difference_pct": 50.0, "p_value": 1.0}
-    assert hb["medium"] == {"n_tasks": 2, "both": 0, "reference_only": 1, "other_only": 1,
-                            "neither": 0, "difference_pct": 0.0, "p_value": 1.0}
-    assert hb["easy"] == {"n_tasks": 2, "both": 0, "reference_only": 1, "other_only": 0,
-                          "neither": 1, "difference_pct": 50.0, "p_value": 1.0}
+    assert hb["hard"] == {
+        "n_tasks": 2,
+        "both": 1,
+        "reference_only": 1,
+        "other_only": 0,
+        "neither": 0,
+        "difference_pct": 50.0,
+        "p_value": 1.0,
+    }
+    assert hb["medium"] == {
+        "n_tasks": 2,
+        "both": 0,
+        "reference_only": 1,
+        "other_only": 1,
+        "neither": 0,
+        "difference_pct": 0.0,
+        "p_value": 1.0,
+    }
+    assert hb["easy"] == {
+        "n_tasks": 2,
+        "both": 0,
+        "reference_only": 1,
+        "other_only": 0,
+        "neither": 1,
+        "difference_pct": 50.0,
+        "p_value": 1.0,
+    }
     assert hb["unbinned"] == 0
-    assert x["by_difficulty"]["easy"] == {"n_tasks": 1, "both": 0, "reference_only": 0,
-                                          "other_only": 0, "neither": 1, "difference_pct": 0.0,
-                                          "p_value": 1.0}
+    assert x["by_difficulty"]["easy"] == {
+        "n_tasks": 1,
+        "both": 0,
+        "reference_only": 0,
+        "other_only": 0,
+        "neither": 1,
+        "difference_pct": 0.0,
+        "p_value": 1.0,
+    }
 
 
 def test_paired_significant_difference(episode):
@@ -235,8 +315,10 @@ def test_paired_significant_difference(episode):
 
 def test_paired_default_reference_and_absent_reference(three_agents, episode):
     assert aggregate(three_agents)["paired"] is None  # no WayPtNav-ReachabilityCost
-    runs = {paper.REACHABILITY: [episode(1), episode(2, "collision")],
-            "other": [episode(1, "timeout"), episode(2, "collision")]}
+    runs = {
+        paper.REACHABILITY: [episode(1), episode(2, "collision")],
+        "other": [episode(1, "timeout"), episode(2, "collision")],
+    }
     pairs = aggregate(runs)["paired"]
     assert pairs["reference"] == paper.REACHABILITY
     assert pairs["against"]["other"]["reference_only"] == 1
@@ -255,25 +337,39 @@ def test_duplicate_task_is_an_error(episode):
 
 
 def test_sweep_success_per_frequency(episode):
-    runs = {4.0: {"R": [episode(1), episode(2, "collision")], "H": [episode(1, "timeout")]},
-            0.67: {"R": [episode(1), episode(2)]}}
+    runs = {
+        4.0: {"R": [episode(1), episode(2, "collision")], "H": [episode(1, "timeout")]},
+        0.67: {"R": [episode(1), episode(2)]},
+    }
     s = sweep(runs)
     assert s["frequencies_hz"] == [0.67, 4.0]
     assert s["agents"]["R"]["success_pct"] == [100.0, 50.0]
-    assert s["agents"]["H"] == {"success_pct": [None, 0.0], "n_episodes": [0, 1],
-                                "n_success": [0, 0],
-                                "success_ci95_pct": [None, pytest.approx([0.0, 79.3451], abs=1e-3)]}
+    assert s["agents"]["H"] == {
+        "success_pct": [None, 0.0],
+        "n_episodes": [0, 1],
+        "n_success": [0, 0],
+        "success_ci95_pct": [None, pytest.approx([0.0, 79.3451], abs=1e-3)],
+    }
     assert s["agents"]["R"]["n_success"] == [2, 1]
 
 
 def test_document_is_strict_json_and_self_consistent(three_agents):
-    doc = metrics_document(three_agents, {0: 0.1, 1: 0.25, 2: 0.3, 3: 0.35, 4: float("nan")},
-                           {4.0: three_agents}, meta={"building": "synthetic"})
+    doc = metrics_document(
+        three_agents,
+        {0: 0.1, 1: 0.25, 2: 0.3, 3: 0.35, 4: float("nan")},
+        {4.0: three_agents},
+        meta={"building": "synthetic"},
+    )
     loaded = json.loads(json.dumps(doc, allow_nan=False))
     check_document(loaded)
     assert loaded["agents"] == ["A", "B", "C"]
-    assert loaded["difficulty"] == {"0": "hard", "1": "medium", "2": "medium", "3": "easy",
-                                    "4": None}
+    assert loaded["difficulty"] == {
+        "0": "hard",
+        "1": "medium",
+        "2": "medium",
+        "3": "easy",
+        "4": None,
+    }
     record = loaded["episodes"]["A"][0]
     assert len(record["path"]) == 9  # samples 0, 5, ..., 40 of 41
     assert record["path"][-1][0] == pytest.approx(three_agents["A"][0]["states"][-1][0], abs=1e-3)
@@ -282,7 +378,8 @@ def test_document_is_strict_json_and_self_consistent(three_agents):
     assert loaded["sweep"]["agents"]["C"]["success_pct"] == [60.0]
     assert loaded["sweep"]["agents"]["C"]["n_success"] == [3]
     assert loaded["sweep"]["agents"]["C"]["success_ci95_pct"] == [
-        pytest.approx([100 * x for x in wilson_interval(3, 5)])]
+        pytest.approx([100 * x for x in wilson_interval(3, 5)])
+    ]
     assert loaded["version"] == 2 and loaded["aggregate"]["paired"] is None
 
 
@@ -291,11 +388,27 @@ def test_document_paired_reference_keyword(three_agents):
     pairs = json.loads(json.dumps(doc, allow_nan=False))["aggregate"]["paired"]
     # A vs C on tasks 0-4: both {0, 2, 3}, A only {1}, C only {}, neither {4}
     assert pairs["against"]["C"] == {
-        "n_tasks": 5, "both": 3, "reference_only": 1, "other_only": 0, "neither": 1,
-        "difference_pct": 20.0, "p_value": 1.0, "by_difficulty": {
-            b: {"n_tasks": 0, "both": 0, "reference_only": 0, "other_only": 0, "neither": 0,
-                "difference_pct": None, "p_value": 1.0} for b in ("hard", "medium", "easy")}
-        | {"unbinned": 5}}
+        "n_tasks": 5,
+        "both": 3,
+        "reference_only": 1,
+        "other_only": 0,
+        "neither": 1,
+        "difference_pct": 20.0,
+        "p_value": 1.0,
+        "by_difficulty": {
+            b: {
+                "n_tasks": 0,
+                "both": 0,
+                "reference_only": 0,
+                "other_only": 0,
+                "neither": 0,
+                "difference_pct": None,
+                "p_value": 1.0,
+            }
+            for b in ("hard", "medium", "easy")
+        }
+        | {"unbinned": 5},
+    }
 
 
 @pytest.mark.parametrize("version", [1, 99])

@@ -17,10 +17,14 @@ from pipelines.evaluation.plots import (
 def doc(episode):
     ramp = np.r_[np.arange(31) * 0.02, np.full(40, 0.6)]
     runs = {
-        paper.REACHABILITY: [episode(1, "success", speeds=ramp, y=1.0),
-                             episode(2, "collision", speeds=ramp[:30], y=2.0)],
-        paper.HEURISTICS: [episode(1, "timeout", speeds=ramp[:50], y=1.1),
-                           episode(2, "success", speeds=ramp, y=2.1)],
+        paper.REACHABILITY: [
+            episode(1, "success", speeds=ramp, y=1.0),
+            episode(2, "collision", speeds=ramp[:30], y=2.0),
+        ],
+        paper.HEURISTICS: [
+            episode(1, "timeout", speeds=ramp[:50], y=1.1),
+            episode(2, "success", speeds=ramp, y=2.1),
+        ],
     }
     return metrics_document(runs, {1: 0.15, 2: 0.4}, {1.0: runs, 4.0: runs})
 

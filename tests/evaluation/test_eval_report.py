@@ -39,28 +39,37 @@ def test_comparison_table_has_ours_and_the_papers(doc):
     assert "|  | paper | 31.66 | 25.56 ± 9.85 | 0.26 ± 0.06 | 9.06 ± 1.94 |" in table
     i = next(k for k, line in enumerate(lines) if line.startswith("| MyNewAgent |"))
     assert lines[i + 1] == "|  | paper | – | – | – | – |"
-    assert ("over the 2 tasks that every network agent solved (WayPtNav-ReachabilityCost, "
-            "E2E-HeuristicsCost, MyNewAgent;") in table
+    assert (
+        "over the 2 tasks that every network agent solved (WayPtNav-ReachabilityCost, "
+        "E2E-HeuristicsCost, MyNewAgent;"
+    ) in table
     assert "Agents outside that set" not in table
 
 
 def test_comparison_note_names_the_defining_agents(episode):
-    runs = {paper.REACHABILITY: [episode(1, "success", 20.0), episode(2, "success", 30.0)],
-            "expert-reachability": [episode(1, "success", 9.0), episode(2, "timeout", 80.0)]}
+    runs = {
+        paper.REACHABILITY: [episode(1, "success", 20.0), episode(2, "success", 30.0)],
+        "expert-reachability": [episode(1, "success", 9.0), episode(2, "timeout", 80.0)],
+    }
     table = comparison_table(metrics_document(runs))
     assert "over the 2 tasks that every network agent solved (WayPtNav-ReachabilityCost;" in table
     assert "| expert-reachability | ours | 50.0 [9.5, 90.5] (1/2) | 9.00 ± 0.00 |" in table
-    assert "Agents outside that set average over those of these tasks they solved too: " \
-           "expert-reachability 1 of 2." in table
+    assert (
+        "Agents outside that set average over those of these tasks they solved too: "
+        "expert-reachability 1 of 2." in table
+    )
     experts = comparison_table(metrics_document({"expert-a": runs["expert-reachability"]}))
-    assert "over the 1 tasks that every agent (there is no network agent) solved (expert-a;" \
-        in experts
+    assert (
+        "over the 1 tasks that every agent (there is no network agent) solved (expert-a;" in experts
+    )
 
 
 def test_paired_table(doc):
     text = paired_table(doc)
-    header = ("| baseline | tasks | both | reference only | baseline only | neither | difference "
-              "| McNemar p |")
+    header = (
+        "| baseline | tasks | both | reference only | baseline only | neither | difference "
+        "| McNemar p |"
+    )
     assert text.startswith("Reference: WayPtNav-ReachabilityCost.")
     assert text.count(header) == 4  # all tasks, then hard, medium, easy
     overall = text.split("All tasks:")[1].split("hard < 0.2 m")[0]
@@ -71,9 +80,10 @@ def test_paired_table(doc):
 
 
 def test_paired_table_p_value_and_missing_reference(episode):
-    runs = {paper.REACHABILITY: [episode(t, "success" if t < 9 else "collision")
-                                 for t in range(10)],
-            "B": [episode(t, "success" if t == 9 else "timeout") for t in range(10)]}
+    runs = {
+        paper.REACHABILITY: [episode(t, "success" if t < 9 else "collision") for t in range(10)],
+        "B": [episode(t, "success" if t == 9 else "timeout") for t in range(10)],
+    }
     text = paired_table(metrics_document(runs))
     assert "| B | 10 | 0 | 9 | 1 | 0 | +80.0 pp | 0.0215 |" in text
     assert "hard < 0.2 m" not in text  # no bins without expert distances
@@ -82,8 +92,10 @@ def test_paired_table_p_value_and_missing_reference(episode):
 
 def test_difficulty_and_frequency_tables_carry_paper_numbers(doc):
     d = difficulty_table(doc)
-    assert ("| WayPtNav-ReachabilityCost | ours | 100.0 [20.7, 100.0] (1/1) "
-            "| 100.0 [20.7, 100.0] (1/1) | 0.0 [0.0, 79.3] (0/1) |") in d
+    assert (
+        "| WayPtNav-ReachabilityCost | ours | 100.0 [20.7, 100.0] (1/1) "
+        "| 100.0 [20.7, 100.0] (1/1) | 0.0 [0.0, 79.3] (0/1) |"
+    ) in d
     assert "|  | paper | 52 (n=242) | 70 (n=155) | 86 (n=102) |" in d
     f = frequency_table(doc)
     assert "| agent | source | 0.67 Hz | 4 Hz |" in f
@@ -104,8 +116,13 @@ def test_report_links_existing_pictures(doc, tmp_path):
     assert all((out / link).is_file() for link in links)
     assert "63.82" in text and "Success against replan frequency" in text
     sections = re.findall(r"^## (.+)$", text, flags=re.M)
-    assert sections == ["Comparison with the paper (Table 1)", "Paired comparison", "Outcomes",
-                        "Success by difficulty", "Success against replan frequency"]
+    assert sections == [
+        "Comparison with the paper (Table 1)",
+        "Paired comparison",
+        "Outcomes",
+        "Success by difficulty",
+        "Success against replan frequency",
+    ]
     assert "| MyNewAgent | 3 | 2 | 0 | 1 | 0 | -33.3 pp | 1 |" in text
     assert "- building: b" in text
 

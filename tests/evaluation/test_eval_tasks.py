@@ -4,8 +4,12 @@ from pipelines.stages.evaluate import training_sample
 
 
 def _task(i: int, building: str, split: str = "train", reachable: bool = True) -> dict:
-    return {"task_id": f"{building}-{i}", "building": building, "split": split,
-            "reachable": reachable}
+    return {
+        "task_id": f"{building}-{i}",
+        "building": building,
+        "split": split,
+        "reachable": reachable,
+    }
 
 
 def test_training_sample_takes_buildings_in_turn_and_only_reachable_training_tasks():

@@ -8,13 +8,16 @@ from scipy.stats import binomtest
 from pipelines.evaluation.stats import mcnemar_exact, wilson_interval
 
 
-@pytest.mark.parametrize("k, n, expected", [
-    (8, 10, (0.4902, 0.9433)),  # Newcombe (1998), Brown, Cai & DasGupta (2001)
-    (0, 10, (0.0, 0.2775)),
-    (10, 10, (0.7225, 1.0)),
-    (1, 1, (0.2065, 1.0)),
-    (50, 100, (0.4038, 0.5962)),
-])
+@pytest.mark.parametrize(
+    "k, n, expected",
+    [
+        (8, 10, (0.4902, 0.9433)),  # Newcombe (1998), Brown, Cai & DasGupta (2001)
+        (0, 10, (0.0, 0.2775)),
+        (10, 10, (0.7225, 1.0)),
+        (1, 1, (0.2065, 1.0)),
+        (50, 100, (0.4038, 0.5962)),
+    ],
+)
 def test_wilson_published_values(k, n, expected):
     lo, hi = wilson_interval(k, n)
     assert lo == pytest.approx(expected[0], abs=5e-5)
@@ -50,22 +53,27 @@ def test_wilson_narrows_with_n_and_widens_with_confidence():
     assert lo99 < lo90 and hi99 > hi90
 
 
-@pytest.mark.parametrize("k, n, confidence", [(11, 10, 0.95), (-1, 10, 0.95), (2.5, 10, 0.95),
-                                              (1, 10, 1.0), (1, 10, 0.0)])
+@pytest.mark.parametrize(
+    "k, n, confidence",
+    [(11, 10, 0.95), (-1, 10, 0.95), (2.5, 10, 0.95), (1, 10, 1.0), (1, 10, 0.0)],
+)
 def test_wilson_rejects_bad_input(k, n, confidence):
     with pytest.raises(ValueError):
         wilson_interval(k, n, confidence)
 
 
-@pytest.mark.parametrize("b, c, expected", [
-    (1, 9, 0.021484375),  # 2 (1 + 10) / 2^10
-    (9, 1, 0.021484375),
-    (3, 3, 1.0),  # 2 * 42 / 64 > 1
-    (0, 5, 0.0625),  # 2 / 2^5
-    (0, 1, 1.0),
-    (0, 0, 1.0),
-    (2, 10, 2 * (1 + 12 + 66) / 2**12),
-])
+@pytest.mark.parametrize(
+    "b, c, expected",
+    [
+        (1, 9, 0.021484375),  # 2 (1 + 10) / 2^10
+        (9, 1, 0.021484375),
+        (3, 3, 1.0),  # 2 * 42 / 64 > 1
+        (0, 5, 0.0625),  # 2 / 2^5
+        (0, 1, 1.0),
+        (0, 0, 1.0),
+        (2, 10, 2 * (1 + 12 + 66) / 2**12),
+    ],
+)
 def test_mcnemar_hand_computed(b, c, expected):
     assert mcnemar_exact(b, c) == pytest.approx(expected, rel=1e-12)
 

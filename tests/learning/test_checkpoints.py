@@ -86,10 +86,15 @@ def _model():
 
 def test_exports_hold_only_plain_data_and_load_with_weights_only(tmp_path):
     model = _model()
-    stats = {"waypoint": {"mean": np.zeros(3).tolist(), "std": [1.0, 1.0, 1.0],
-                          "count": np.int64(7)}}
-    extra = {"summary": {"loss": np.float64(0.5), "device": "cpu"}, "out": tmp_path,
-             "split": {"val_episodes": [np.int64(3)]}, "shape": (1, 2)}
+    stats = {
+        "waypoint": {"mean": np.zeros(3).tolist(), "std": [1.0, 1.0, 1.0], "count": np.int64(7)}
+    }
+    extra = {
+        "summary": {"loss": np.float64(0.5), "device": "cpu"},
+        "out": tmp_path,
+        "split": {"val_episodes": [np.int64(3)]},
+        "shape": (1, 2),
+    }
     export_model(tmp_path / "model.pt", model, stats, extra)
     raw = torch.load(tmp_path / "model.pt", weights_only=True)  # no allow-list needed
     assert type(raw["stats"]["waypoint"]["count"]) is int and raw["out"] == str(tmp_path)
@@ -112,12 +117,20 @@ def _state(step):
     for p in model.parameters():
         p.grad = torch.ones_like(p)
     opt.step()  # Adam state: step tensors, moments
-    return {"spec": {"head": "wayptnav", "seed": 0}, "config": model.config.to_dict(),
-            "model": model.state_dict(), "optimizer": opt.state_dict(),
-            "rng": [{"torch": {"cpu": torch.get_rng_state()},
-                     "augment": torch.Generator().manual_seed(step).get_state()}],
-            "position": {"step": step, "epoch": 0, "loss_sum": np.float64(1.5), "loss_steps": 2},
-            "history": [{"epoch": 1, "val_loss": 0.25}]}
+    return {
+        "spec": {"head": "wayptnav", "seed": 0},
+        "config": model.config.to_dict(),
+        "model": model.state_dict(),
+        "optimizer": opt.state_dict(),
+        "rng": [
+            {
+                "torch": {"cpu": torch.get_rng_state()},
+                "augment": torch.Generator().manual_seed(step).get_state(),
+            }
+        ],
+        "position": {"step": step, "epoch": 0, "loss_sum": np.float64(1.5), "loss_steps": 2},
+        "history": [{"epoch": 1, "val_loss": 0.25}],
+    }
 
 
 def test_checkpoints_load_with_weights_only(tmp_path):
@@ -177,9 +190,12 @@ def test_training_resumes_from_the_checkpoint_before_a_truncated_one(shards, tmp
     from pipelines.learning.training import TrainSpec, train
 
     paths, stats = shards
-    spec = TrainSpec(max_steps=14, checkpoint_every=3, image_size=32, batch_size=16, lr=3e-3,
-                     augment_prob=0.0)
-    halted = train(spec, paths, paths, stats, tmp_path, progress=False, halt_after=13)  # 12 steps/epoch
+    spec = TrainSpec(
+        max_steps=14, checkpoint_every=3, image_size=32, batch_size=16, lr=3e-3, augment_prob=0.0
+    )
+    halted = train(
+        spec, paths, paths, stats, tmp_path, progress=False, halt_after=13
+    )  # 12 steps/epoch
     assert halted["halted"] and last_checkpoint(tmp_path).name == "step-000012.pt"
     _truncate(tmp_path / "checkpoints" / "step-000012.pt")
     with pytest.warns(CheckpointWarning, match="step-000012.pt"):

@@ -178,8 +178,14 @@ def test_ddp_two_cpu_processes(shards, tmp_path, monkeypatch):
     r0 = json.loads((tmp_path / "rank0.json").read_text())["summary"]
     r1 = json.loads((tmp_path / "rank1.json").read_text())["summary"]
     # batch_size is the global batch: two processes take the steps one process takes
-    one = train(TrainSpec(epochs=1, device="cpu", **{**FAST, "batch_size": 8}), paths, paths,
-                stats, tmp_path / "one", progress=False)
+    one = train(
+        TrainSpec(epochs=1, device="cpu", **{**FAST, "batch_size": 8}),
+        paths,
+        paths,
+        stats,
+        tmp_path / "one",
+        progress=False,
+    )
     assert r0["world_size"] == r1["world_size"] == 2
     assert r0["steps"] == r1["steps"] == one["steps"] == 200 // 8
     assert r0["final_val_loss"] == pytest.approx(r1["final_val_loss"])  # all-reduced validation

@@ -15,8 +15,9 @@ def value_map(fn, nx, ny, res=0.1, x0=0.0, y0=0.0, nv=9, v0=-0.1, dv=0.1):
     axes = [lo[i] + np.arange(n) * spacing[i] for i, n in enumerate((nx, ny, nv, N_PHI))]
     grids = np.meshgrid(*axes, indexing="ij")
     values = np.broadcast_to(fn(*grids), (nx, ny, nv, N_PHI)).astype(np.float32)
-    return SimpleNamespace(values=values, grid=SimpleNamespace(lo=lo, spacing=spacing,
-                                                               shape=values.shape))
+    return SimpleNamespace(
+        values=values, grid=SimpleNamespace(lo=lo, spacing=spacing, shape=values.shape)
+    )
 
 
 def box_distance(x, y, box):
@@ -24,7 +25,6 @@ def box_distance(x, y, box):
     dx = np.maximum(np.maximum(box[0] - x, x - box[1]), 0.0)
     dy = np.maximum(np.maximum(box[2] - y, y - box[3]), 0.0)
     return np.hypot(dx, dy)
-
 
 
 @pytest.fixture

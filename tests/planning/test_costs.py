@@ -28,8 +28,9 @@ def robot_frame(world_pts, pose):
     """Robot-frame states whose world images under pose are world_pts."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
     dx, dy = world_pts[:, 0] - pose[0], world_pts[:, 1] - pose[1]
-    return np.column_stack([c * dx + s * dy, -s * dx + c * dy, world_pts[:, 2],
-                            world_pts[:, 3] - pose[2]]).astype(np.float32)
+    return np.column_stack(
+        [c * dx + s * dy, -s * dx + c * dy, world_pts[:, 2], world_pts[:, 3] - pose[2]]
+    ).astype(np.float32)
 
 
 @pytest.mark.parametrize("ttc_offset", [(0.0, 0.0), (-1.0, -0.5), (-0.95, -0.45)])
@@ -40,10 +41,12 @@ def test_reachability_cost_matches_hand_values(ttc_offset, make_value_map):
     cost = ReachabilityCost(ttr, ttc)
     assert (cost._combined.size > 0) == (ttc_offset != (-0.95, -0.45))
     pose = np.array([0.7, 0.4, 4 * DPHI])
-    world_a = np.array([[0.93, 0.51, 0.2, 5 * DPHI], [1.37, 1.12, 0.45, 7 * DPHI],
-                        [2.04, 1.66, 0.1, 9 * DPHI]])
-    world_b = np.array([[1.5, 0.5, 0.3, 4 * DPHI], [2.6, 0.6, 0.6, 2 * DPHI],
-                        [3.4, 0.8, 0.0, 0.0]])  # last point beyond the TTR window
+    world_a = np.array(
+        [[0.93, 0.51, 0.2, 5 * DPHI], [1.37, 1.12, 0.45, 7 * DPHI], [2.04, 1.66, 0.1, 9 * DPHI]]
+    )
+    world_b = np.array(
+        [[1.5, 0.5, 0.3, 4 * DPHI], [2.6, 0.6, 0.6, 2 * DPHI], [3.4, 0.8, 0.0, 0.0]]
+    )  # last point beyond the TTR window
     states = np.stack([robot_frame(world_a, pose), robot_frame(world_b, pose)])
     got = cost.evaluate(states, pose)
     want = [hand_cost(world_a), hand_cost(world_b)]

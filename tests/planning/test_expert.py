@@ -20,15 +20,20 @@ def ttr_to(goal):
 
 @pytest.fixture
 def open_cost(make_value_map):
-    return ReachabilityCost(make_value_map(ttr_to(GOAL), 81, 61),
-                            make_value_map(lambda x, y, v, phi: 100.0 + 0 * x, 81, 61))
+    return ReachabilityCost(
+        make_value_map(ttr_to(GOAL), 81, 61),
+        make_value_map(lambda x, y, v, phi: 100.0 + 0 * x, 81, 61),
+    )
 
 
 @pytest.fixture
 def wall_cost(make_value_map, distance_to_box):
     # TTC 0 within 0.2 m of the wall, the cap (100) beyond 0.5 m
-    ttc = make_value_map(lambda x, y, v, phi: np.clip(
-        (distance_to_box(x, y, WALL) - 0.2) / 0.3 * 100.0, 0.0, 100.0), 81, 61)
+    ttc = make_value_map(
+        lambda x, y, v, phi: np.clip((distance_to_box(x, y, WALL) - 0.2) / 0.3 * 100.0, 0.0, 100.0),
+        81,
+        61,
+    )
     return ReachabilityCost(make_value_map(ttr_to(GOAL), 81, 61), ttc)
 
 
@@ -69,14 +74,18 @@ def test_closed_loop_with_a_geodesic_ttr_goes_around_the_wall(make_value_map, di
     phi = np.ma.MaskedArray(np.hypot(xs - GOAL[0], ys - GOAL[1]) - 0.05, blocked)
     dist = np.ma.filled(skfmm.distance(phi, dx=0.1), 100.0 * LIM.v_max) + 0.05
     geo.values[:] = (dist / LIM.v_max)[:, :, None, None]
-    ttc = make_value_map(lambda x, y, v, phi: np.clip(
-        (distance_to_box(x, y, WALL) - 0.2) / 0.3 * 100.0, 0.0, 100.0), 81, 61)
+    ttc = make_value_map(
+        lambda x, y, v, phi: np.clip((distance_to_box(x, y, WALL) - 0.2) / 0.3 * 100.0, 0.0, 100.0),
+        81,
+        61,
+    )
     expert = Expert(ReachabilityCost(geo, ttc))
     states = [np.array([1.0, 3.0, 0.0, 0.0])]
     for _ in range(8):  # replan every 1.5 s
         plan = expert.plan(states[-1], GOAL)
-        traj, _ = rollout(states[-1], plan.u_ref, plan.x_ref, plan.gains, 30, DT, LIM.v_max,
-                          LIM.w_max, LIM.a_max)
+        traj, _ = rollout(
+            states[-1], plan.u_ref, plan.x_ref, plan.gains, 30, DT, LIM.v_max, LIM.w_max, LIM.a_max
+        )
         states.extend(traj[1:])
     path = np.array(states)
     assert distance_to_box(path[:, 0], path[:, 1], WALL).min() > 0.4
@@ -86,15 +95,18 @@ def test_closed_loop_with_a_geodesic_ttr_goes_around_the_wall(make_value_map, di
 def test_plan_is_tracked_closely_by_its_lqr(wall_cost):
     state = np.array([1.0, 3.0, 0.35, 0.2])
     plan = Expert(wall_cost).plan(state, GOAL)
-    traj, _ = rollout(state, plan.u_ref, plan.x_ref, plan.gains, 120, DT, LIM.v_max, LIM.w_max,
-                      LIM.a_max)
+    traj, _ = rollout(
+        state, plan.u_ref, plan.x_ref, plan.gains, 120, DT, LIM.v_max, LIM.w_max, LIM.a_max
+    )
     assert np.abs(traj[:, :2] - plan.trajectory[:, :2]).max() < 0.03
 
 
 def test_no_feasible_candidate_gives_a_stop_plan(open_cost):
     expert = Expert(open_cost, grid=WaypointGrid(np.array([[5.0, 0.0, 0.0]])))  # out of reach
     plan = expert.plan(np.array([1.0, 3.0, 0.4, 0.0]), GOAL)
-    assert plan.waypoint is None and plan.x_ref.shape == (120, 0) and plan.gains.shape == (120, 2, 0)
+    assert (
+        plan.waypoint is None and plan.x_ref.shape == (120, 0) and plan.gains.shape == (120, 2, 0)
+    )
     assert np.all(plan.u_ref == 0) and plan.trajectory[-1, 2] == 0.0
     # braking at a_max: 0.4 m/s to rest in 1 s
     assert np.allclose(plan.trajectory[20:, 2], 0.0) and plan.trajectory[19, 2] > 0
@@ -147,8 +159,15 @@ def test_a_narrow_door_stays_open_with_the_ttc_at_its_solve_spacing():
     occ[[0, -1], :] = occ[:, [0, -1]] = True
     occ[29:31, :33] = occ[29:31, 46:] = True  # a wall at y = 1.5 m, door x = 1.65 to 2.30 m
     omap = OccupancyMap(occ, 0.05, robot_radius=0.18, name="door")
-    vcfg = ValuesConfig(xy_spacing=0.1, ttc_spacing=0.05, v_cells=7, v_lo=-0.15, v_hi=0.75,
-                        phi_cells=16, window_margin=1.0)
+    vcfg = ValuesConfig(
+        xy_spacing=0.1,
+        ttc_spacing=0.05,
+        v_cells=7,
+        v_lo=-0.15,
+        v_hi=0.75,
+        phi_cells=16,
+        window_margin=1.0,
+    )
     dist = Disturbance(0.05, 0.15)
     fine = value_grid(omap, dataclasses.replace(vcfg, xy_spacing=0.05), None)
     free, clear = _obstacles(omap, fine)

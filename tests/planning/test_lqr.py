@@ -42,8 +42,9 @@ def test_perturbed_start_converges_to_the_reference():
     gains = tracking_gains(x_ref, u_ref, DT)
     off = start + np.array([0.12, -0.15, 0.0, 0.2])
     closed, _ = rollout(off, u_ref, x_ref, gains, k, DT, lim.v_max, lim.w_max, lim.a_max)
-    opened, _ = rollout(off, u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), k, DT, lim.v_max,
-                        lim.w_max, lim.a_max)
+    opened, _ = rollout(
+        off, u_ref, np.zeros((k, 0)), np.zeros((k, 2, 0)), k, DT, lim.v_max, lim.w_max, lim.a_max
+    )
     err = np.hypot(*(closed[:k, :2] - x_ref[:, :2]).T)
     err_open = np.hypot(*(opened[:k, :2] - x_ref[:, :2]).T)
     assert err[0] > 0.19

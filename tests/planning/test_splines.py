@@ -49,14 +49,19 @@ def test_straight_line_peak_speed_and_acceleration_match_the_analytic_profile():
 
 def test_feasibility_filter_cuts_straight_lines_at_the_analytic_distance():
     # speed-limited: d <= v_max T / 1.5 = 2.0 m; acceleration-limited: d <= a_max T^2 / 6 = 1.8 m
-    for limits, d_max in ((CarLimits(v_max=0.5, a_max=0.4), 2.0), (CarLimits(v_max=0.6, a_max=0.3), 1.8)):
+    for limits, d_max in (
+        (CarLimits(v_max=0.5, a_max=0.4), 2.0),
+        (CarLimits(v_max=0.6, a_max=0.3), 1.8),
+    ):
         d = np.array([d_max - 0.02, d_max + 0.02])
         cs = build_candidates(0.0, np.column_stack([d, 0 * d, 0 * d]), limits, T, K, 1)
         assert list(cs.index) == [0]
 
 
 def test_turn_rate_filter_drops_sharp_turns():
-    pts = np.array([[1.0, 0.0, 0.0], [0.3, 0.5, np.pi / 2], [0.1, 0.0, np.pi / 2], [0.1, 0.3, -np.pi / 2]])
+    pts = np.array(
+        [[1.0, 0.0, 0.0], [0.3, 0.5, np.pi / 2], [0.1, 0.0, np.pi / 2], [0.1, 0.3, -np.pi / 2]]
+    )
     states, w, a = spline_profiles(0.0, pts, T, 240)
     cs = build_candidates(0.0, pts, CarLimits(), T, K, 1)
     # speeds and accelerations stay far below their limits here: only w decides
@@ -77,8 +82,17 @@ def test_commands_drive_the_car_along_the_spline_open_loop():
     lim = CarLimits()
     for v0, wp in ((0.0, WAYPOINTS[0]), (0.4, WAYPOINTS[1])):
         states, u = spline_plan(v0, wp, T, K)
-        traj, _ = rollout(np.array([0, 0, v0, 0.0]), u, np.zeros((K, 0)), np.zeros((K, 2, 0)), K,
-                          DT, lim.v_max, lim.w_max, lim.a_max)
+        traj, _ = rollout(
+            np.array([0, 0, v0, 0.0]),
+            u,
+            np.zeros((K, 0)),
+            np.zeros((K, 2, 0)),
+            K,
+            DT,
+            lim.v_max,
+            lim.w_max,
+            lim.a_max,
+        )
         assert np.abs(traj[:, :2] - states[:, :2]).max() < 0.02
 
 

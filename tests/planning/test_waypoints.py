@@ -12,7 +12,9 @@ def test_default_grid_has_the_papers_21483_candidates_all_in_view():
     assert grid.points.shape == (33 * 31 * 21, 3) == (21483, 3)
     assert CameraSpec().sees(grid.points[:, :2]).all()
     assert len(np.unique(grid.points[:, 2])) == 21
-    assert np.isclose(grid.points[:, 2].min(), -np.pi / 2) and np.isclose(grid.points[:, 2].max(), np.pi / 2)
+    assert np.isclose(grid.points[:, 2].min(), -np.pi / 2) and np.isclose(
+        grid.points[:, 2].max(), np.pi / 2
+    )
 
 
 def test_default_grid_is_uniform_in_pixels_and_reaches_2_5_m():

@@ -20,5 +20,7 @@ def open_grid():
 def open_ttr(open_grid):
     """TTR to a disc at GOAL, with the default disturbance and with none."""
     free = np.ones(open_grid.shape[:2], bool)
-    return {name: solve_ttr(open_grid, free, GOAL, RADIUS, disturbance=dist)
-            for name, dist in (("dist", Disturbance()), ("none", Disturbance.none()))}
+    return {
+        name: solve_ttr(open_grid, free, GOAL, RADIUS, disturbance=dist)
+        for name, dist in (("dist", Disturbance()), ("none", Disturbance.none()))
+    }

@@ -32,7 +32,9 @@ def test_interpolate_linear_field_periodic_and_outside():
     assert np.allclose(vf.interpolate(pts), want, atol=1e-5)  # headings exactly on nodes
     # phi halfway between the last node (3 pi / 4) and the first (-pi): the two wrap around
     mid = vf.interpolate([[1.0, 0.5, 0.2, 7 * np.pi / 8]])[0]
-    assert np.isclose(mid, 1 + 2 + 1.5 + 1 + 0.5 * (np.cos(3 * np.pi / 4) + np.cos(-np.pi)), atol=1e-5)
+    assert np.isclose(
+        mid, 1 + 2 + 1.5 + 1 + 0.5 * (np.cos(3 * np.pi / 4) + np.cos(-np.pi)), atol=1e-5
+    )
     below, above = vf.interpolate([[1.0, 0.5, 0.2, -np.pi - 0.1], [1.0, 0.5, 0.2, np.pi - 0.1]])
     assert np.isclose(below, above)  # headings wrap below -pi too
     assert vf.interpolate([[2.5, 0.5, 0.2, 0.0], [1.0, 0.5, 0.7, 0.0]]).tolist() == [100.0, 100.0]

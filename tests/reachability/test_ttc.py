@@ -20,7 +20,9 @@ def wall_case():
     grid = StateGrid((0.0, 0.0, 0.0, -np.pi), (4.0, 1.0, 0.6, np.pi), (81, 21, 13, 16))
     xs, _ = grid.xy_nodes()
     clearance = WALL_X - xs
-    vf = solve_ttc(grid, clearance > 0, limits=STIFF, disturbance=Disturbance.none(), clearance=clearance)
+    vf = solve_ttc(
+        grid, clearance > 0, limits=STIFF, disturbance=Disturbance.none(), clearance=clearance
+    )
     return grid, clearance, vf
 
 
@@ -37,8 +39,14 @@ def test_braking_cannot_avoid_the_wall(wall_case):
 
 def test_states_that_can_stop_are_safe(wall_case):
     _, _, vf = wall_case
-    got = vf.interpolate([[WALL_X - 0.8, 0.5, 0.6, 0.0], [1.5, 0.5, 0.3, 0.0], [2.9, 0.5, 0.0, 0.0],
-                          [2.5, 0.5, 0.6, np.pi]])
+    got = vf.interpolate(
+        [
+            [WALL_X - 0.8, 0.5, 0.6, 0.0],
+            [1.5, 0.5, 0.3, 0.0],
+            [2.9, 0.5, 0.0, 0.0],
+            [2.5, 0.5, 0.6, np.pi],
+        ]
+    )
     assert np.all(got == 100.0)
 
 
@@ -55,7 +63,9 @@ def test_disturbance_never_raises_ttc():
     calm = solve_ttc(grid, free, disturbance=Disturbance.none())
     rough = solve_ttc(grid, free)
     raised = rough.values > calm.values + 0.02
-    assert raised.mean() < 1e-3  # known: a few nodes at the partition's corner (sub-cell wall model)
+    assert (
+        raised.mean() < 1e-3
+    )  # known: a few nodes at the partition's corner (sub-cell wall model)
     assert rough.values.mean() < calm.values.mean()
     # fast toward the partition from 0.25 m: doomed in both cases, sooner with the disturbance
     s = [[1.15, 0.6, 0.6, 0.0]]

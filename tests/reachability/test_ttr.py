@@ -47,13 +47,17 @@ def test_zero_in_goal_and_bounded_below_by_straight_line(open_grid, open_ttr):
 def test_disturbance_never_lowers_ttr(open_ttr):
     rough, calm = open_ttr["dist"].values, open_ttr["none"].values
     lowered = (rough < calm - 0.02)[5:-5, 5:-5]  # away from the grid edge, which acts as a wall
-    assert lowered.mean() < 1e-3  # known: a few nearly trapped states (the gradient-direction heuristic)
+    assert (
+        lowered.mean() < 1e-3
+    )  # known: a few nearly trapped states (the gradient-direction heuristic)
     assert rough.mean() > calm.mean()
 
 
 def test_turning_around_costs_more_than_facing(open_ttr):
     far = GOAL[0] + 3.0
-    facing, away = open_ttr["none"].interpolate([[far, GOAL[1], 0.6, -np.pi], [far, GOAL[1], 0.6, 0.0]])
+    facing, away = open_ttr["none"].interpolate(
+        [[far, GOAL[1], 0.6, -np.pi], [far, GOAL[1], 0.6, 0.0]]
+    )
     assert away > facing + 2.0  # a U-turn at 1.1 rad/s and re-acceleration
 
 
@@ -80,7 +84,8 @@ def test_full_speed_turns_match_dubins_paths(open_ttr):
     # the goal behind: slowing down for a tighter turn may beat the constant-speed path, never lose to it
     behind = (3.0, 2.5, 0.0)
     assert open_ttr["none"].interpolate([(3.0, 2.5, LIM.v_max, 0.0)])[0] <= 1.03 * min(
-        _turn_then_straight(*behind, 1), _turn_then_straight(*behind, -1))
+        _turn_then_straight(*behind, 1), _turn_then_straight(*behind, -1)
+    )
 
 
 def test_heading_disturbance_beyond_the_turn_rate_raises(open_grid):

@@ -167,12 +167,15 @@ def test_path_box_holds_a_path_that_leaves_the_start_goal_box():
     assert y1 > 3.0  # the path climbs to the bend, far outside the start-goal box (y = 0.75)
 
 
-@pytest.mark.parametrize("task_id, goal_id, field", [
-    ("../../../../x", "", "task_id"),
-    ("a/b", "", "task_id"),
-    ("ok", "../g", "goal_id"),
-    (".hidden", "", "task_id"),
-])
+@pytest.mark.parametrize(
+    "task_id, goal_id, field",
+    [
+        ("../../../../x", "", "task_id"),
+        ("a/b", "", "task_id"),
+        ("ok", "../g", "goal_id"),
+        (".hidden", "", "task_id"),
+    ],
+)
 def test_validate_task_refuses_ids_that_are_paths(sealed_rooms, task_id, goal_id, field):
     task = Task(task_id, "sealed", (1.0, 1.0, 0.0), (2.0, 1.0), goal_id)
     with pytest.raises(TaskError, match=f"{field} .* is not a valid name"):
@@ -180,5 +183,6 @@ def test_validate_task_refuses_ids_that_are_paths(sealed_rooms, task_id, goal_id
 
 
 def test_validate_task_accepts_safe_ids(sealed_rooms):
-    validate_task(sealed_rooms, Task("sealed-0042.v2_x", "sealed", (1.0, 1.0, 0.0), (2.0, 1.0),
-                                     "sealed-g7"))
+    validate_task(
+        sealed_rooms, Task("sealed-0042.v2_x", "sealed", (1.0, 1.0, 0.0), (2.0, 1.0), "sealed-g7")
+    )

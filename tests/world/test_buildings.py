@@ -76,17 +76,20 @@ def test_scene_extrudes_the_map_when_there_is_no_mesh(monkeypatch):
     assert calls[0][0] is b.map and calls[0][1] is b.rooms and calls[0][2] == 4
 
 
-@pytest.mark.parametrize("entry, message", [
-    ({"procedural": {"seed": 1}, "colour": "red"}, "unknown key.*colour"),
-    ({"procedural": {"seed": 1, "rooms": 4}}, "unknown procedural field.*rooms"),
-    ({"procedural": {"seed": 1}, "rosmap": "x.yaml"}, "exactly one of"),
-    ({"name": "nothing"}, "exactly one of"),
-    ({"rosmap": "maps/nowhere.yaml"}, "nowhere.yaml not found"),
-    ({"rosmap": 42}, "expected a file path"),
-    ({"mesh": "x.glb", "seed": 3}, "unknown key.*seed"),
-    ({"procedural": {"door_width_m": [0.1, 0.2]}}, "door_width_m"),
-    ("procedural", "expected a mapping"),
-])
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ({"procedural": {"seed": 1}, "colour": "red"}, "unknown key.*colour"),
+        ({"procedural": {"seed": 1, "rooms": 4}}, "unknown procedural field.*rooms"),
+        ({"procedural": {"seed": 1}, "rosmap": "x.yaml"}, "exactly one of"),
+        ({"name": "nothing"}, "exactly one of"),
+        ({"rosmap": "maps/nowhere.yaml"}, "nowhere.yaml not found"),
+        ({"rosmap": 42}, "expected a file path"),
+        ({"mesh": "x.glb", "seed": 3}, "unknown key.*seed"),
+        ({"procedural": {"door_width_m": [0.1, 0.2]}}, "door_width_m"),
+        ("procedural", "expected a mapping"),
+    ],
+)
 def test_bad_entries_name_the_entry(entry, message):
     with pytest.raises(MapError, match=message) as err:
         load_building(entry, DATA)
@@ -120,12 +123,15 @@ def test_fingerprint_of_a_mesh(box_mesh):
     assert building_fingerprint(entry, "/") != before
 
 
-@pytest.mark.parametrize("entry", [
-    {"procedural": {"seed": 1}, "name": "../../../../x"},
-    {"procedural": {"seed": 1}, "name": "a/b"},
-    {"procedural": {"seed": 1}, "name": ".."},
-    {"procedural": {"seed": 1}, "name": ".hidden"},
-])
+@pytest.mark.parametrize(
+    "entry",
+    [
+        {"procedural": {"seed": 1}, "name": "../../../../x"},
+        {"procedural": {"seed": 1}, "name": "a/b"},
+        {"procedural": {"seed": 1}, "name": ".."},
+        {"procedural": {"seed": 1}, "name": ".hidden"},
+    ],
+)
 def test_building_names_that_are_paths_are_refused(entry):
     from pipelines.config import ConfigError
 

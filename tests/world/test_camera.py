@@ -95,7 +95,11 @@ def test_facing_a_wall_shows_wall_above_and_floor_below_the_analytic_row(room, p
     x0, x1, y0, y1 = room.extent
     inner = 2 * RES  # wall thickness
     centre = np.array([0.5 * (x0 + x1), 0.5 * (y0 + y1)])
-    face = {0.0: (x1 - inner, centre[1]), np.pi / 2: (centre[0], y1 - inner), np.pi: (x0 + inner, centre[1])}[phi]
+    face = {
+        0.0: (x1 - inner, centre[1]),
+        np.pi / 2: (centre[0], y1 - inner),
+        np.pi: (x0 + inner, centre[1]),
+    }[phi]
     heading = np.array([np.cos(phi), np.sin(phi)])
     x, y = np.asarray(face) - distance * heading
     with Renderer(scene, SPEC) as renderer:
@@ -191,7 +195,9 @@ def test_shading_keeps_every_wall_brighter_than_every_floor(room):
         normals = scene.geometry["walls"].face_normals
         raw = scene.geometry["walls"].visual.face_colors[:, :3].astype(float)
         ratio = wall / raw.max(axis=1)
-        assert np.all(ratio[normals[:, 2] > 0.9] > ratio[np.abs(normals[:, 2]) < 0.1].max())  # tops brightest
+        assert np.all(
+            ratio[normals[:, 2] > 0.9] > ratio[np.abs(normals[:, 2]) < 0.1].max()
+        )  # tops brightest
 
 
 def test_a_rebuilt_renderer_gives_bit_identical_frames():
@@ -199,8 +205,15 @@ def test_a_rebuilt_renderer_gives_bit_identical_frames():
     # pyrender's set order made about one frame in ten differ in edge pixels after a rebuild
     from pipelines.world.procedural import ProceduralSpec, procedural_map
 
-    spec = ProceduralSpec(seed=2, width_m=12, height_m=10, door_width_m=(0.8, 1.4),
-                          min_room_m=3.5, max_room_m=7.0, clutter_density=0.05)
+    spec = ProceduralSpec(
+        seed=2,
+        width_m=12,
+        height_m=10,
+        door_width_m=(0.8, 1.4),
+        min_room_m=3.5,
+        max_room_m=7.0,
+        clutter_density=0.05,
+    )
     omap, rooms = procedural_map(spec)
     scene = extrude(omap, rooms, seed=0)
     rng = np.random.default_rng(0)

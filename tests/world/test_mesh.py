@@ -15,8 +15,9 @@ O = 0.012  # noqa: E741 (the offset reads as a coordinate in the vertex tables b
 def box(lo, hi):
     """An axis-aligned box; x and y are shifted by O."""
     lo, hi = np.asarray(lo, float) + [O, O, 0], np.asarray(hi, float) + [O, O, 0]
-    return trimesh.creation.box(extents=hi - lo,
-                                transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+    return trimesh.creation.box(
+        extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)
+    )
 
 
 def two_rooms() -> trimesh.Trimesh:
@@ -24,9 +25,12 @@ def two_rooms() -> trimesh.Trimesh:
     x1, y1, h, w = 6.0, 4.0, 2.5, 0.2
     parts = [
         box((0, 0, -0.02), (x1, y1, 0.0)),
-        box((0, 0, 0), (x1, w, h)), box((0, y1 - w, 0), (x1, y1, h)),
-        box((0, 0, 0), (w, y1, h)), box((x1 - w, 0, 0), (x1, y1, h)),
-        box((2.9, 0, 0), (3.1, 1.5, h)), box((2.9, 2.5, 0), (3.1, y1, h)),  # door y 1.5 - 2.5
+        box((0, 0, 0), (x1, w, h)),
+        box((0, y1 - w, 0), (x1, y1, h)),
+        box((0, 0, 0), (w, y1, h)),
+        box((x1 - w, 0, 0), (x1, y1, h)),
+        box((2.9, 0, 0), (3.1, 1.5, h)),
+        box((2.9, 2.5, 0), (3.1, y1, h)),  # door y 1.5 - 2.5
         box((1.0, 1.5, 0.72), (2.0, 2.3, 0.76)),  # table top
         box((4.2, 1.0, 0), (4.8, 1.4, 1.0)),  # solid cabinet
         box((4.2, 3.0, 1.5), (5.2, 3.5, 1.8)),  # shelf above the band
@@ -77,7 +81,15 @@ def occ_at(omap, x, y):
 def test_walls_and_furniture_in_the_band_are_occupied(rooms):
     omap, _ = rooms
     assert omap.resolution == 0.05 and omap.name == "rooms"
-    for x, y in [(0.1, 2.0), (5.9, 2.0), (3.0, 0.8), (3.0, 3.5), (2.0, 0.1), (1.5, 1.9), (1.03, 1.53)]:
+    for x, y in [
+        (0.1, 2.0),
+        (5.9, 2.0),
+        (3.0, 0.8),
+        (3.0, 3.5),
+        (2.0, 0.1),
+        (1.5, 1.9),
+        (1.03, 1.53),
+    ]:
         assert occ_at(omap, x, y), (x, y)  # walls, inner wall, table top, table leg
     for x, y in [(3.0, 2.0), (4.4, 3.2), (4.4, 2.2), (0.8, 1.0), (5.5, 3.5)]:
         assert not occ_at(omap, x, y), (x, y)  # door, under the shelf, on the mat, open floor
@@ -106,8 +118,10 @@ def test_outside_the_footprint_is_unknown(rooms):
     assert not (omap.unknown & omap.occupied).any()
 
 
-@pytest.mark.parametrize("kind, up_axis", [("obj", None), ("glb", None), ("y_up_obj", "y"),
-                                           ("z_up_glb", "z"), ("raised", None)])
+@pytest.mark.parametrize(
+    "kind, up_axis",
+    [("obj", None), ("glb", None), ("y_up_obj", "y"), ("z_up_glb", "z"), ("raised", None)],
+)
 def test_formats_axes_and_floor_give_the_same_map(room_files, rooms, kind, up_axis):
     omap, scene = load_mesh_building(room_files[kind], up_axis=up_axis)
     assert np.array_equal(omap.occupied, rooms[0].occupied)

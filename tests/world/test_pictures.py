@@ -39,7 +39,9 @@ def test_occupancy_picture_colours_and_y_up():
     # Row iy of the grid is row ny - 1 - iy of the picture (y up).
     assert (image[ny - 1 - 6, 31] == 0).all()  # obstacle at iy = 6
     assert (image[ny - 1 - 20, 30] == 255).all()  # free middle
-    assert tuple(image[ny - 1 - 9, 31]) == DILATION_RGB  # 0.1 m from the block, inside the 0.2 m radius
+    assert (
+        tuple(image[ny - 1 - 9, 31]) == DILATION_RGB
+    )  # 0.1 m from the block, inside the 0.2 m radius
     assert tuple(image[ny - 1, 5]) == UNKNOWN_RGB
 
 

@@ -31,7 +31,10 @@ def plans():
 
 @pytest.fixture(scope="module")
 def office_plans():
-    return [generate_floor_plan(ProceduralSpec(seed=s, width_m=12.0, height_m=10.0)) for s in OFFICE_SEEDS]
+    return [
+        generate_floor_plan(ProceduralSpec(seed=s, width_m=12.0, height_m=10.0))
+        for s in OFFICE_SEEDS
+    ]
 
 
 def door_openings(rooms: np.ndarray, span: int = 45) -> list[tuple[tuple[slice, slice], int]]:
@@ -52,7 +55,10 @@ def door_openings(rooms: np.ndarray, span: int = 45) -> list[tuple[tuple[slice, 
         for box in ndimage.find_objects(labels):
             a = box[axis]
             before, after = list(box), list(box)
-            before[axis], after[axis] = slice(a.start - CORNER, a.start), slice(a.stop, a.stop + CORNER)
+            before[axis], after[axis] = (
+                slice(a.start - CORNER, a.start),
+                slice(a.stop, a.stop + CORNER),
+            )
             if walls[tuple(before)].all() and walls[tuple(after)].all():
                 unpadded = tuple(slice(b.start - CORNER, b.stop - CORNER) for b in box)
                 out.append((unpadded, axis))
@@ -121,8 +127,10 @@ def test_doors_fall_in_the_office_ranges(plans):
     for spec, _, rooms in plans:
         widths = door_widths_m(rooms)
         assert len(widths) >= rooms.max(), spec  # a tree of rooms needs one door fewer than rooms
-        assert all(in_range(w, (0.6, 0.75)) or in_range(w, (0.8, 1.0)) for w in widths), \
-            (spec, sorted(widths))
+        assert all(in_range(w, (0.6, 0.75)) or in_range(w, (0.8, 1.0)) for w in widths), (
+            spec,
+            sorted(widths),
+        )
 
 
 def test_furniture_keeps_clear_of_doors(plans):
@@ -160,13 +168,16 @@ def test_procedural_map_wraps_the_plan():
     assert rooms.shape == omap.shape
 
 
-@pytest.mark.parametrize("fields", [
-    {"door_width_m": (0.3, 0.5)},
-    {"door_width_m": (1.0, 0.8)},
-    {"width_m": 2.0},
-    {"clutter_density": 1.5},
-    {"min_room_m": 1.0},
-])
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"door_width_m": (0.3, 0.5)},
+        {"door_width_m": (1.0, 0.8)},
+        {"width_m": 2.0},
+        {"clutter_density": 1.5},
+        {"min_room_m": 1.0},
+    ],
+)
 def test_bad_specs_are_errors(fields):
     with pytest.raises(MapError, match="procedural spec"):
         ProceduralSpec(seed=1, **fields)
@@ -198,8 +209,9 @@ def test_narrow_door_fraction_zero_or_one_uses_one_range(share, lo, hi):
 
 
 def test_door_widths_follow_their_configured_ranges():
-    spec = ProceduralSpec(seed=4, door_width_m=(1.1, 1.1), narrow_door_m=(0.7, 0.7),
-                          narrow_door_fraction=0.5)
+    spec = ProceduralSpec(
+        seed=4, door_width_m=(1.1, 1.1), narrow_door_m=(0.7, 0.7), narrow_door_fraction=0.5
+    )
     widths = door_widths_m(generate_floor_plan(spec)[1])
     assert set(np.round(widths, 6)) == {0.7, 1.1}
 
@@ -229,18 +241,34 @@ def test_same_spec_same_plan_with_the_mixture():
     spec = ProceduralSpec(seed=6, width_m=10.0, height_m=8.0, narrow_door_fraction=0.5)
     a, b = generate_floor_plan(spec), generate_floor_plan(ProceduralSpec(**vars(spec)))
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
-    other = generate_floor_plan(ProceduralSpec(seed=6, width_m=10.0, height_m=8.0, narrow_door_fraction=0.0))
+    other = generate_floor_plan(
+        ProceduralSpec(seed=6, width_m=10.0, height_m=8.0, narrow_door_fraction=0.0)
+    )
     assert not np.array_equal(a[1], other[1])
 
 
 def test_config_entry_sets_the_fields():
-    entry = {"procedural": {"seed": 3, "width_m": 12, "height_m": 10, "narrow_door_fraction": 0.3,
-                            "door_width_m": [0.85, 1.0], "narrow_door_m": [0.65, 0.7],
-                            "corridor_width_m": [1.4, 2.0]}}
+    entry = {
+        "procedural": {
+            "seed": 3,
+            "width_m": 12,
+            "height_m": 10,
+            "narrow_door_fraction": 0.3,
+            "door_width_m": [0.85, 1.0],
+            "narrow_door_m": [0.65, 0.7],
+            "corridor_width_m": [1.4, 2.0],
+        }
+    }
     spec = procedural_spec(entry)
-    assert spec == ProceduralSpec(seed=3, width_m=12.0, height_m=10.0, narrow_door_fraction=0.3,
-                                  door_width_m=(0.85, 1.0), narrow_door_m=(0.65, 0.7),
-                                  corridor_width_m=(1.4, 2.0))
+    assert spec == ProceduralSpec(
+        seed=3,
+        width_m=12.0,
+        height_m=10.0,
+        narrow_door_fraction=0.3,
+        door_width_m=(0.85, 1.0),
+        narrow_door_m=(0.65, 0.7),
+        corridor_width_m=(1.4, 2.0),
+    )
     assert isinstance(spec.door_width_m, tuple) and isinstance(spec.corridor_width_m, tuple)
     building = load_building(entry, ".")
     assert np.array_equal(building.map.occupied, generate_floor_plan(spec)[0])
@@ -252,21 +280,24 @@ def test_an_unused_narrow_range_need_not_fit_the_robot():
     assert all(in_range(w, (0.8, 1.0)) for w in door_widths_m(generate_floor_plan(spec)[1]))
 
 
-@pytest.mark.parametrize("fields, field", [
-    ({"narrow_door_fraction": 1.5}, "narrow_door_fraction"),
-    ({"narrow_door_fraction": -0.1}, "narrow_door_fraction"),
-    ({"narrow_door_fraction": "many"}, "narrow_door_fraction"),
-    ({"narrow_door_m": (0.3, 0.5)}, "narrow_door_m"),
-    ({"narrow_door_m": (0.75, 0.6)}, "narrow_door_m"),
-    ({"narrow_door_m": 0.7}, "narrow_door_m"),
-    ({"robot_radius": 0.3}, "narrow_door_m"),  # 0.6 m doors no longer fit a 0.6 m robot
-    ({"door_width_m": (0.8,)}, "door_width_m"),
-    ({"corridor_width_m": (0.5, 2.0)}, "corridor_width_m"),
-    ({"corridor_width_m": (2.0, 1.5)}, "corridor_width_m"),
-    ({"corridor_width_m": "wide"}, "corridor_width_m"),
-    ({"furniture_m": "12"}, "furniture_m"),
-    ({"narrow_door_m": (0.6, 2.5)}, "widest door"),
-])
+@pytest.mark.parametrize(
+    "fields, field",
+    [
+        ({"narrow_door_fraction": 1.5}, "narrow_door_fraction"),
+        ({"narrow_door_fraction": -0.1}, "narrow_door_fraction"),
+        ({"narrow_door_fraction": "many"}, "narrow_door_fraction"),
+        ({"narrow_door_m": (0.3, 0.5)}, "narrow_door_m"),
+        ({"narrow_door_m": (0.75, 0.6)}, "narrow_door_m"),
+        ({"narrow_door_m": 0.7}, "narrow_door_m"),
+        ({"robot_radius": 0.3}, "narrow_door_m"),  # 0.6 m doors no longer fit a 0.6 m robot
+        ({"door_width_m": (0.8,)}, "door_width_m"),
+        ({"corridor_width_m": (0.5, 2.0)}, "corridor_width_m"),
+        ({"corridor_width_m": (2.0, 1.5)}, "corridor_width_m"),
+        ({"corridor_width_m": "wide"}, "corridor_width_m"),
+        ({"furniture_m": "12"}, "furniture_m"),
+        ({"narrow_door_m": (0.6, 2.5)}, "widest door"),
+    ],
+)
 def test_bad_mixture_values_name_the_field(fields, field):
     with pytest.raises(MapError, match=f"procedural spec.*{field}"):
         ProceduralSpec(seed=1, **fields)

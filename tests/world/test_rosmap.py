@@ -22,8 +22,15 @@ PIXELS[3, 3] = 128  # p = 0.498: between the thresholds
 
 
 def write_yaml(path: Path, image: str, **fields) -> Path:
-    meta = {"image": image, "resolution": 0.5, "origin": [1.0, -2.0, 0.0], "negate": 0,
-            "occupied_thresh": 0.65, "free_thresh": 0.196, **fields}
+    meta = {
+        "image": image,
+        "resolution": 0.5,
+        "origin": [1.0, -2.0, 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+        **fields,
+    }
     lines = [f"{k}: {v}" for k, v in meta.items() if v is not None]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -46,7 +53,9 @@ def cell(omap, row, col):
 @pytest.mark.parametrize("writer", ["p2", "p5", "png"])
 def test_small_map_orientation_and_classes(tmp_path, writer):
     image = tmp_path / ("m.png" if writer == "png" else "m.pgm")
-    {"p2": write_p2, "p5": write_p5, "png": lambda p, a: Image.fromarray(a).save(p)}[writer](image, PIXELS)
+    {"p2": write_p2, "p5": write_p5, "png": lambda p, a: Image.fromarray(a).save(p)}[writer](
+        image, PIXELS
+    )
     m = load_rosmap(write_yaml(tmp_path / "m.yaml", image.name))
     assert m.name == "m" and m.resolution == 0.5
     assert m.shape == (5 + 2 * PAD, 6 + 2 * PAD)
@@ -76,8 +85,11 @@ def test_scale_mode_counts_partial_occupancy_as_occupied_and_transparent_as_unkn
 
 def test_defaults_apply_when_thresholds_are_missing(tmp_path):
     write_p5(tmp_path / "m.pgm", PIXELS)
-    m = load_rosmap(write_yaml(tmp_path / "m.yaml", "m.pgm", negate=None, occupied_thresh=None,
-                               free_thresh=None))
+    m = load_rosmap(
+        write_yaml(
+            tmp_path / "m.yaml", "m.pgm", negate=None, occupied_thresh=None, free_thresh=None
+        )
+    )
     assert m.occupied.sum() == 2 and m.unknown[cell(m, 3, 3)]
 
 

@@ -85,10 +85,14 @@ def test_floor_colour_per_room_and_deterministic_seeding():
     b = extrude(occupancy, rooms, seed=5)
     c = extrude(occupancy, rooms, seed=6)
     colors = a.metadata["colors"]
-    assert colors["floor"].shape == (2, 3) and not np.array_equal(colors["floor"][0], colors["floor"][1])
+    assert colors["floor"].shape == (2, 3) and not np.array_equal(
+        colors["floor"][0], colors["floor"][1]
+    )
     np.testing.assert_array_equal(a.metadata["room_labels"], [0, 1])
     for name in a.geometry:
-        np.testing.assert_array_equal(a.geometry[name].visual.face_colors, b.geometry[name].visual.face_colors)
+        np.testing.assert_array_equal(
+            a.geometry[name].visual.face_colors, b.geometry[name].visual.face_colors
+        )
     assert not np.array_equal(colors["floor"], c.metadata["colors"]["floor"])
     # Floors are darker than walls, so the split is visible whatever the hues.
     assert colors["floor"].max(axis=1).max() < colors["wall"].max(axis=1).min()
@@ -135,7 +139,9 @@ def test_with_rooms_furniture_against_a_wall_is_furniture():
     with_rooms = furniture_components(m, 2.0, rooms)
     assert with_rooms.max() == 1 and (with_rooms[2:6, 30:40] >= 0).all()
     assert (with_rooms[rooms == -1] == -1).all()
-    assert (furniture_components(m, 2.0)[2:6, 30:40] == -1).all()  # without labels it joins the wall
+    assert (
+        furniture_components(m, 2.0)[2:6, 30:40] == -1
+    ).all()  # without labels it joins the wall
 
 
 def test_rooms_of_the_wrong_shape_are_refused():
