@@ -39,6 +39,7 @@ bench: install
 
 lint: install
 	$(BIN)/ruff check reachnav_cli pipelines tests bench
+	$(BIN)/ruff format --check reachnav_cli pipelines tests bench
 
 clean:
 	rm -rf $(VENV) workspace

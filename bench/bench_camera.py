@@ -1,4 +1,6 @@
-"""Camera frame rate: pyrender (EGL) views at 224 x 224 in a procedural building, printed as figures."""
+"""Camera frame rate: pyrender (EGL) views at 224 x 224 in a procedural building, printed as
+figures.
+"""
 
 from __future__ import annotations
 
@@ -54,17 +56,20 @@ def main() -> None:
     renderer.close()
 
     print(
-        f"building: {occupancy.name}, grid {occupancy.shape[1]} x {occupancy.shape[0]} at {occupancy.resolution} m"
+        f"building: {occupancy.name}, grid {occupancy.shape[1]} x {occupancy.shape[0]} "
+        f"at {occupancy.resolution} m"
     )
     print(
-        f"floor plan {plan_s * 1e3:.0f} ms, extrude {extrude_s * 1e3:.1f} ms, renderer build {build_s * 1e3:.0f} ms"
+        f"floor plan {plan_s * 1e3:.0f} ms, extrude {extrude_s * 1e3:.1f} ms, "
+        f"renderer build {build_s * 1e3:.0f} ms"
     )
     print(
         f"scene triangles: {triangle_count(scene)} "
         + ", ".join(f"{k} {len(g.faces)}" for k, g in scene.geometry.items())
     )
     print(
-        f"rgb {spec.width}x{spec.height}: {1 / rgb_s:.1f} fps, {rgb_s * 1e3:.2f} ms/frame over {args.frames} frames"
+        f"rgb {spec.width}x{spec.height}: {1 / rgb_s:.1f} fps, {rgb_s * 1e3:.2f} ms/frame "
+        f"over {args.frames} frames"
     )
     print(f"depth {spec.width}x{spec.height}: {1 / depth_s:.1f} fps, {depth_s * 1e3:.2f} ms/frame")
 

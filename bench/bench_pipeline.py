@@ -1,4 +1,4 @@
-"""Stage throughput on a procedural building at 224 x 224: compute-values units, generate samples/s."""
+"""Throughput on a procedural building at 224 x 224: compute-values units, generate samples/s."""
 
 import json
 import re
@@ -54,7 +54,8 @@ def main() -> None:
         ws = Path(tmp) / "ws"
         seconds, out = stage(ws, cfg, "compute-values")
         print(
-            f"compute-values (paper grids: 0.1 m, 9 speeds, 30 headings): {seconds:.1f} s; {out.strip()}"
+            f"compute-values (paper grids: 0.1 m, 9 speeds, 30 headings): {seconds:.1f} s; "
+            f"{out.strip()}"
         )
         seconds, out = stage(ws, cfg, "generate")
         samples = int(re.search(r"(\d+) samples", out).group(1))
@@ -66,7 +67,8 @@ def main() -> None:
         units = [json.loads(p.read_text()) for p in ws.glob("generate/*/units/*/unit.json")]
         busy = sum(u["seconds"] for u in units)
         print(
-            f"generate inside the units: {sum(u['samples'] for u in units) / busy * 2:.1f} samples/s "
+            "generate inside the units: "
+            f"{sum(u['samples'] for u in units) / busy * 2:.1f} samples/s "
             "on 2 workers (sum of samples / sum of unit seconds x 2: no process start)"
         )
 

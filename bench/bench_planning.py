@@ -73,7 +73,7 @@ def time_replan(expert, state, goal, repeats=30) -> tuple[float, float]:
 
 
 def stride_study(cost, rng, strides=(2, 4, 6), n_states=40):
-    """For random states: how often a stride-s choice equals the every-step choice, and its regret."""
+    """For random states: how often a stride-s choice matches the every-step one, and its regret."""
     expert = Expert(cost)
     full = {}
     rows = {s: [0, []] for s in strides}
@@ -106,7 +106,8 @@ def stride_study(cost, rng, strides=(2, 4, 6), n_states=40):
         same, regret = rows[s]
         print(
             f"  stride {s}: same choice {same}/{n_states}, regret (full-horizon cost, fraction of "
-            f"the best-to-90th-percentile spread) mean {np.mean(regret):.4f} max {np.max(regret):.4f}"
+            f"the best-to-90th-percentile spread) mean {np.mean(regret):.4f} "
+            f"max {np.max(regret):.4f}"
         )
 
 

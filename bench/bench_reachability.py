@@ -1,8 +1,9 @@
-"""Reachability solver figures: TTR window throughput, TTC scaling with area, optional hj_reachability check.
+"""Reachability solver figures: TTR window throughput, TTC scaling with area, optional
+hj_reachability check.
 
 Run: .venv/bin/python bench/bench_reachability.py [--skip-hj] [--hj-large] [--hj-only]
---hj-only runs only the door-room comparison with hj_reachability: the 41 x 41 x 7 x 16 grid, and the
-61 x 61 x 9 x 24 one too with --hj-large.
+--hj-only runs only the door-room comparison with hj_reachability: the 41 x 41 x 7 x 16 grid, and
+the 61 x 61 x 9 x 24 one too with --hj-large.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pipelines.reachability import StateGrid, solve_ttc, solve_ttr
 
 
 def rooms(xs, ys, width, height, wall=0.2, door=1.0):
-    """Free mask of a floor with outer walls and a cross of inner walls, each with a centred door."""
+    """Free mask of a floor: outer walls and a cross of inner walls, each with a centred door."""
     blocked = (xs < wall) | (ys < wall) | (xs > width - wall) | (ys > height - wall)
     for pos in np.arange(4.0, width - 1.0, 4.0):
         blocked |= (np.abs(xs - pos) < wall / 2) & (np.abs(ys % 4.0 - 2.0) > door / 2)
@@ -47,8 +48,9 @@ def bench_ttr_window():
     print(
         f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {s['seconds']:.2f} s, "
         f"{s['iterations']} iterations, final change {s['final_change']:.4f} s, "
-        f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% of free states; "
-        f"peak memory grew {grown / vf.values.nbytes:.1f} x the value array ({vf.values.nbytes / 2**20:.0f} MiB)"
+        f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% "
+        f"of free states; peak memory grew {grown / vf.values.nbytes:.1f} x the value array "
+        f"({vf.values.nbytes / 2**20:.0f} MiB)"
     )
 
 
@@ -60,14 +62,15 @@ def bench_ttc_scaling():
         vf = solve_ttc(grid, rooms(xs, ys, side, side))
         s = vf.stats
         print(
-            f"TTC {side:.0f} m x {side:.0f} m {grid.shape}: {s['seconds']:.2f} s, {s['iterations']} iterations, "
-            f"{1e3 * s['seconds'] / side**2:.2f} ms per m^2, {s['nodes_per_second'] / 1e6:.2f} M nodes/s"
+            f"TTC {side:.0f} m x {side:.0f} m {grid.shape}: {s['seconds']:.2f} s, "
+            f"{s['iterations']} iterations, {1e3 * s['seconds'] / side**2:.2f} ms per m^2, "
+            f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s"
         )
 
 
 def door_room_clearance(xs, ys):
-    """NUMERICS.md door room: signed distance (m, > 0 free) to 0.3 m outer walls and a 0.4 m wall at x = 5
-    with a 1 m door at y in [4.5, 5.5]."""
+    """NUMERICS.md door room: signed distance (m, > 0 free) to 0.3 m outer walls and a 0.4 m wall at
+    x = 5 with a 1 m door at y in [4.5, 5.5]."""
     boxes = [
         (0.0, 0.3, 0.0, 10.0),
         (9.7, 10.0, 0.0, 10.0),
@@ -88,9 +91,9 @@ def door_room_clearance(xs, ys):
 def hj_door_ttr(shape, goal, radius, horizon=25.0, dt=0.25):
     """TTR by hj_reachability (WENO5, TVD-RK3): first entry time of the reach-avoid tube.
 
-    Run as its users run it: the dynamics, grid and solver settings are built once (the dynamics are a
-    static argument of `hj.step`'s jit, so a new object per step recompiles at every step), one warm-up
-    step compiles, then the whole horizon is solved from the initial values and timed.
+    Run as its users run it: the dynamics, grid and solver settings are built once (the dynamics are
+    a static argument of `hj.step`'s jit, so a new object per step recompiles at every step), one
+    warm-up step compiles, then the whole horizon is solved from the initial values and timed.
     Returns (ttr, solve seconds, first-call seconds, number of compilations of `hj.step` or None).
     """
     import hj_reachability as hj
@@ -212,16 +215,20 @@ def bench_hj_door_room(shape):
     print(
         f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s "
         f"({mine.stats['iterations']} iterations), hj_reachability solve {hj_seconds:.1f} s "
-        f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, {1e3 * hj_seconds / steps:.0f} ms a step), "
-        f"speed ratio {hj_seconds / ours_seconds:.0f}x\n"
+        f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, "
+        f"{1e3 * hj_seconds / steps:.0f} ms a step), speed ratio {hj_seconds / ours_seconds:.0f}x\n"
         f"  hj_reachability compile {compile_seconds:.1f} s apart from the solve (first call "
         f"{first_call:.1f} s incl. one step; hj.step compiled "
         f"{'?' if compiles is None else compiles} time(s) in all)\n"
-        f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): mean {flat.mean():+.3f}, "
-        f"mean abs {np.abs(flat).mean():.3f}, worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
+        f"  TTR relative difference over {both.sum()} states both reach (TTR > 1 s): "
+        f"mean {flat.mean():+.3f}, mean abs {np.abs(flat).mean():.3f}, "
+        f"worst {flat[np.argmax(np.abs(flat))]:+.3f}\n"
         f"  mean by speed (v = 0 .. v_max): {by_speed}\n"
         f"  reached by ours only: {(ours & ~theirs).sum()} (median clearance "
-        f"{np.median(np.broadcast_to(clearance[:, :, None, None], shape)[ours & ~theirs]) if (ours & ~theirs).any() else 0:.2f} m), "
+        f"""{
+            np.median(np.broadcast_to(clearance[:, :, None, None], shape)[ours & ~theirs])
+            if (ours & ~theirs).any()
+            else 0:.2f} m), """
         f"by hj_reachability only: {(theirs & ~ours).sum()}"
     )
 
@@ -255,13 +262,15 @@ def main():
         import hj_reachability  # noqa: F401
     except ImportError:
         print(
-            "hj_reachability comparison skipped: `import hj_reachability` failed (pip install jax hj-reachability)"
+            "hj_reachability comparison skipped: `import hj_reachability` failed "
+            "(pip install jax hj-reachability)"
         )
         return
     for shape in ((41, 41, 7, 16), (61, 61, 9, 24)):
         if shape[0] > 41 and "--hj-large" not in sys.argv:
             print(
-                "door room 61 x 61 x 9 x 24 skipped (about 4 min of hj_reachability; pass --hj-large)"
+                "door room 61 x 61 x 9 x 24 skipped "
+                "(about 4 min of hj_reachability; pass --hj-large)"
             )
             continue
         bench_hj_door_room(shape)

@@ -121,7 +121,10 @@ def main() -> None:
                 batch = cpu_batch if device == "cpu" else 48
                 steps = args.steps if device == "cpu" else 20
                 rate = step_rate(backbone, size, batch, device, steps)
-                line = f"{name:>24s} {backbone:>9s} {size}px batch {batch:3d}: step {rate:8.1f} samples/s"
+                line = (
+                    f"{name:>24s} {backbone:>9s} {size}px batch {batch:3d}: "
+                    f"step {rate:8.1f} samples/s"
+                )
                 if path is not None:
                     sps, wait = train_rate(
                         path, val, stats, backbone, size, batch, device, steps, args.workers

@@ -1,4 +1,4 @@
-"""`make bench`: run every bench/bench_*.py in turn, each in a fresh process printing its figures."""
+"""`make bench`: run every bench/bench_*.py in turn, each in a new process printing its figures."""
 
 import os
 import platform

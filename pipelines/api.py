@@ -33,7 +33,7 @@ class ValueMap:
 
     @property
     def cap(self) -> float:
-        """The solver's time limit (s): the value of unreachable states and of states off the grid."""
+        """The solver's time limit (s): the value of unreachable states and of off-grid states."""
         return self.function.cap
 
     @property
@@ -42,7 +42,7 @@ class ValueMap:
         return self.function.grid
 
     def at(self, states) -> np.ndarray:
-        """Interpolated values (N,) at states (N, 4) [x, y, v, phi]; a single (4,) state gives (1,)."""
+        """Interpolated values (N,) at states (N, 4) [x, y, v, phi]; one (4,) state gives (1,)."""
         return self.function.interpolate(states)
 
     def to_xarray(self):
@@ -156,7 +156,9 @@ def _scriptable(model):
     from torch import nn
 
     class Exported(nn.Module):
-        """(image uint8 (B, H, W, 3), goal (B, 2), speed (B, 2)) -> waypoint (B, 3) or controls (B, K, 2)."""
+        """(image uint8 (B, H, W, 3), goal (B, 2), speed (B, 2))
+        -> waypoint (B, 3) or controls (B, K, 2).
+        """
 
         def __init__(self, net):
             super().__init__()
@@ -211,7 +213,7 @@ def _describe(config) -> dict:
 
 
 def export_torchscript(model_path, out_path) -> dict:
-    """Write a TorchScript file of an exported model (plain torch.jit.load runs it); returns its metadata."""
+    """Write an exported model as TorchScript for plain torch.jit.load; returns its metadata."""
     import torch
 
     from pipelines.learning.training import load_exported

@@ -1,4 +1,4 @@
-"""Configuration: one frozen dataclass per stage, loaded from YAML with `--set key=value` overrides."""
+"""Config: one frozen dataclass per stage, loaded from YAML with `--set key=value` overrides."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def check_name(value, where: str, field_name: str) -> str:
 
 
 def _as_name(value):
-    """Integer ids and names read as their decimal text (as str() always did); others as they are."""
+    """Integer ids and names read as their decimal text (as str() always did); others as is."""
     return str(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
 
@@ -130,7 +130,7 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class BuildingsConfig:
-    """Buildings for training and held-out testing: `{procedural: {...}}`, `{rosmap: P}`, `{mesh: P}`."""
+    """Train and held-out test buildings: `{procedural: {...}}`, `{rosmap: P}`, `{mesh: P}`."""
 
     train: list = _f([{"procedural": {"seed": 1}}])
     test: list = _f([{"procedural": {"seed": 101}}])
@@ -277,7 +277,7 @@ AGENT_KINDS = ("wayptnav", "e2e", "expert")  # evaluate.agents: <kind>-<expert>
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Config:
-    """Load a YAML config (the default when None), apply `key=value` overrides, validate everything."""
+    """Load a YAML config (the default when None), apply `key=value` overrides, validate it all."""
     path = Path(path) if path else DEFAULT_CONFIG
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")

@@ -1,4 +1,4 @@
-"""Zarr shards of expert samples: feature schema, writer, chunk-aware reader, statistics, digests."""
+"""Zarr shards of expert samples: feature schema, writer, chunk-aware reader, stats, digests."""
 
 from __future__ import annotations
 
@@ -347,7 +347,7 @@ def _finish(m: dict, scale: float = 1.0) -> dict:
 
 
 def normalization_stats(columns: dict[str, np.ndarray]) -> dict:
-    """Per-component mean/std of the non-image features and per-channel image mean/std of pixel/255."""
+    """Per-component mean/std of the non-image features; per-channel image mean/std of pixel/255."""
     stats = {k: _finish(_moments(v)) for k, v in columns.items() if k in STAT_FEATURES}
     if "image" in columns:
         stats["image"] = _finish(_image_moments(columns["image"]), 255.0)

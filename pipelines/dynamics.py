@@ -1,4 +1,4 @@
-"""The 4D car x' = v cos(phi) + dx, y' = v sin(phi) + dy, v' = a, phi' = w + dphi: limits and bounds."""
+"""4D car x' = v cos(phi) + dx, y' = v sin(phi) + dy, v' = a, phi' = w + dphi: limits and bounds."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The one base class of the user's mistakes: bad config, input files, tasks, or a damaged workspace."""
+"""The one base class of user mistakes: bad config, input files, tasks, or a damaged workspace."""
 
 
 class ReachnavError(Exception):

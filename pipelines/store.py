@@ -46,7 +46,7 @@ class StoreError(ReachnavError, RuntimeError):
 
 
 def check_unit_name(name: str) -> str:
-    """A unit name is one path component: no separator, not '.', '..' or hidden; StoreError if not."""
+    """A unit name is one path component: no separator, not '.', '..' or hidden; else StoreError."""
     if (
         not isinstance(name, str)
         or not name
@@ -161,7 +161,7 @@ class Artifact:
 
     @property
     def damage(self) -> str | None:
-        """Why the manifest that exists cannot be read (e.g. truncated); None when intact or absent."""
+        """Why the existing manifest cannot be read (e.g. truncated); None when intact or absent."""
         return self._read_manifest()[1]
 
     def _read_manifest(self) -> tuple[dict | None, str | None]:

@@ -1,4 +1,4 @@
-"""The `reachnav` command: one verb per pipeline stage, each a resumable step over cached artifacts."""
+"""The `reachnav` command: one verb per stage, each a resumable step over cached artifacts."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ class Session:
 
 
 def _terminate(signum, frame):
-    """SIGTERM behaves like Ctrl-C: the current unit is dropped and nothing partial is marked done."""
+    """SIGTERM acts like Ctrl-C: the current unit is dropped and nothing partial is marked done."""
     raise KeyboardInterrupt
 
 
@@ -225,7 +225,9 @@ def evaluate(session, force, scheduler, replot):
 @SCHEDULER
 @session_command
 def run(session, force, scheduler):
-    """All four stages in order; finished ones are skipped in seconds. Ends with each stage's time."""
+    """All four stages in order; finished ones are skipped in seconds.
+    Ends with each stage's time.
+    """
     import time
 
     times = {}

@@ -1,4 +1,4 @@
-"""The public API: value maps, datasets, policies, and the TorchScript export run without reachnav."""
+"""Public API: value maps, datasets, policies, and the TorchScript export run without reachnav."""
 
 import json
 import subprocess
@@ -19,18 +19,23 @@ from pipelines.reachability.maps import write_value_map
 from reachnav_cli.main import cli
 
 K = 4
-README = """\
+README = (
+    """\
 import numpy as np
 from pipelines.api import load_policy, open_dataset, open_value_map
 
 ttr = open_value_map(VALUES)  # a values.zarr group from `reachnav compute-values`
-print(ttr.cap, ttr.grid.shape, ttr.at(np.array([[0.5, 1.0, 0.3, 0.0]])))  # seconds; cap: unreachable
-data = open_dataset(DATA)  # a `reachnav generate` artifact folder, or one shard.zarr
+"""
+    "print(ttr.cap, ttr.grid.shape, ttr.at(np.array([[0.5, 1.0, 0.3, 0.0]])))"
+    "  # seconds; cap: unreachable\n"
+    """data = open_dataset(DATA)  # a `reachnav generate` artifact folder, or one shard.zarr
 image, goal, speed = data["image"], data["goal"], data["speed"]  # numpy, one row per sample
 policy = load_policy(MODEL)  # model.pt from `reachnav train` (wayptnav head)
 print(len(data), policy.waypoint(image[0], goal[0], speed[0]))  # [x m, y m, theta rad], robot frame
-# shell: reachnav export model.pt model.ts; then anywhere: torch.jit.load("model.ts")(image, goal, speed)
 """
+    "# shell: reachnav export model.pt model.ts; then anywhere: "
+    'torch.jit.load("model.ts")(image, goal, speed)\n'
+)
 
 
 def columns(n, seed, first_episode=0, size=32):
@@ -144,12 +149,15 @@ def test_policy_errors_are_clear(models):
         wp.waypoint(x["image"], x["goal"][:1], x["speed"])
 
 
-RUN_ALONE = """
+RUN_ALONE = (
+    """
 import importlib.util, json, sys
 import numpy as np, torch
 sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in type(f).__module__ + str(f)]
-assert importlib.util.find_spec("pipelines") is None and importlib.util.find_spec("reachnav_cli") is None
-assert "{repo}" not in [p.rstrip("/") for p in sys.path], sys.path
+"""
+    'assert importlib.util.find_spec("pipelines") is None'
+    ' and importlib.util.find_spec("reachnav_cli") is None\n'
+    """assert "{repo}" not in [p.rstrip("/") for p in sys.path], sys.path
 files = {{"reachnav.json": ""}}
 m = torch.jit.load("model.ts", _extra_files=files)
 out = {{}}
@@ -159,6 +167,7 @@ for size in (32, 48):
 np.savez("out.npz", **out)
 print(json.loads(files["reachnav.json"])["head"])
 """
+)
 
 
 @pytest.mark.parametrize("head", ["wayptnav", "e2e"])

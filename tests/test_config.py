@@ -94,7 +94,8 @@ def test_configs_in_the_repo_load():
             "already used by buildings.train[0]",
         ),
         (
-            "buildings: {train: [{procedural: {seed: 1}, name: a}, {procedural: {seed: 2}, name: a}]}\n",
+            "buildings: {train: [{procedural: {seed: 1}, name: a}, "
+            "{procedural: {seed: 2}, name: a}]}\n",
             "buildings.train[1].name: the building name 'a' is already used",
         ),
     ],
@@ -126,7 +127,8 @@ def test_safe_building_names_load(tmp_path):
             "task 0: task_id: '../../../../x' is not a valid name",
         ),
         (
-            '[{"task_id": "a", "goal_id": "../g", "building": "b", "start": [0, 0, 0], "goal": [1, 1]}]',
+            '[{"task_id": "a", "goal_id": "../g", "building": "b", '
+            '"start": [0, 0, 0], "goal": [1, 1]}]',
             "task 0: goal_id: '../g' is not a valid name",
         ),
         (

@@ -1,4 +1,4 @@
-"""Value maps and dataset shards open in xarray by its conventions (dimension names, coordinates)."""
+"""Value maps and dataset shards open in xarray as it expects (dimension names, coordinates)."""
 
 import warnings
 
@@ -25,7 +25,7 @@ def tiny_value_function():
 
 
 def open_quietly(path) -> xr.Dataset:
-    """xarray.open_zarr with default arguments; any warning (e.g. no consolidated metadata) fails."""
+    """xarray.open_zarr with defaults; any warning (e.g. no consolidated metadata) fails."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         return xr.open_zarr(str(path))

@@ -37,7 +37,7 @@ class NetworkAgent:
 
 
 class WaypointAgent(NetworkAgent):
-    """WayPtNav: the predicted waypoint is snapped to the nearest feasible grid waypoint and tracked."""
+    """WayPtNav: the predicted waypoint is snapped to the nearest feasible grid one and tracked."""
 
     def __init__(self, model, renderer, replan_steps: int, expert: Expert):
         super().__init__(model, renderer, replan_steps)

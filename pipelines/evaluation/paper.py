@@ -1,7 +1,7 @@
 """The published numbers of Li et al. (L4DC 2020), as data, keyed by agent name.
 
-Table 1 is from the paper's table; the difficulty-bin and replan-frequency success rates are read off
-its figures (values as listed in docs/paper.md, whole percent).
+Table 1 is from the paper's table; the difficulty-bin and replan-frequency success rates are read
+off its figures (values as listed in docs/paper.md, whole percent).
 """
 
 from __future__ import annotations

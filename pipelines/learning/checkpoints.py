@@ -1,4 +1,5 @@
-"""Training checkpoints: checkpoints/step-000123.pt plus a LAST pointer replaced only after a full save.
+"""Training checkpoints: checkpoints/step-000123.pt plus a LAST pointer replaced only after a
+full save.
 
 Checkpoints and model exports hold only tensors and plain data (dicts, lists, tuples, str, int,
 float, bool, None; see `plain`) and are read with `torch.load(weights_only=True)` (`safe_load`), so
@@ -26,7 +27,7 @@ _PLAIN = (bool, int, float, str)
 
 
 class CheckpointError(ReachnavError, ValueError):
-    """A torch file that is damaged, or refused because it holds more than tensors and plain data."""
+    """A torch file that is damaged, or refused as it holds more than tensors and plain data."""
 
 
 class CheckpointWarning(UserWarning):

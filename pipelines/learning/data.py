@@ -1,4 +1,4 @@
-"""A torch Dataset over zarr shards (random access through the chunks) and episode/building splits."""
+"""A torch Dataset over zarr shards (random access via the chunks) and episode/building splits."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ TARGET = {"wayptnav": "waypoint", "e2e": "controls"}
 
 
 def split_by_episode(episodes, val_fraction: float, seed: int) -> dict:
-    """Assign whole episodes to train / validation at random; returns sorted id lists (to record)."""
+    """Assign whole episodes to train / validation at random; returns sorted id lists to record."""
     ids = np.unique(np.asarray(episodes, np.int64))
     if not 0.0 < val_fraction < 1.0:
         raise ValueError(f"val_fraction {val_fraction}: expected 0 < val_fraction < 1")
@@ -78,7 +78,8 @@ class ShardDataset(Dataset):
             reader = open_shard(path)
             if self.target not in reader.features:
                 raise DatasetError(
-                    f"shard {path} has no '{self.target}' array (has {reader.features}); head '{head}' needs it"
+                    f"shard {path} has no '{self.target}' array (has {reader.features}); "
+                    f"head '{head}' needs it"
                 )
             shapes.add((reader.shape("image"), reader.shape(self.target)))
             local = np.arange(len(reader))

@@ -153,7 +153,7 @@ def _strip_prefix(state: dict) -> dict:
 
 
 def load_backbone_weights(backbone: nn.Module, path) -> None:
-    """Load a (torchvision-style) state dict into a backbone: strict names and shapes, fc.* ignored."""
+    """Load a (torchvision-style) state dict into a backbone: strict names, shapes; fc.* ignored."""
     path = Path(path)
     if not path.is_file():
         raise BackboneWeightsError(f"backbone weights file {path} does not exist")
@@ -271,7 +271,7 @@ class NavNet(nn.Module):
         return self.head(self.fc(torch.cat([x, g.to(x.dtype), v.to(x.dtype)], 1)))
 
     def encode(self, target: torch.Tensor) -> torch.Tensor:
-        """Physical targets (waypoint (B, 3) or controls (B, K, 2)) -> normalised (B, target_dim)."""
+        """Physical targets (waypoint (B, 3) / controls (B, K, 2)) -> normalised (B, target_dim)."""
         if self.config.head == "wayptnav":
             xy = (target[:, :2] - self.target_mean) / self.target_std
             theta = target[:, 2:3]
@@ -279,7 +279,7 @@ class NavNet(nn.Module):
         return (target.reshape(target.shape[0], -1) - self.target_mean) / self.target_std
 
     def decode(self, out: torch.Tensor) -> torch.Tensor:
-        """Normalised outputs -> waypoint (B, 3) with theta = atan2(sin, cos), or controls (B, K, 2)."""
+        """Normalised outputs -> waypoint (B, 3) (theta = atan2(sin, cos)) or controls (B, K, 2)."""
         out = out.float()
         if self.config.head == "wayptnav":
             xy = out[:, :2] * self.target_std + self.target_mean

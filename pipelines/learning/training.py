@@ -1,4 +1,4 @@
-"""Training: MSE + Adam over shard datasets, resumable checkpoints, per-epoch metrics, DDP, export."""
+"""Training: MSE + Adam over shard datasets, resumable checkpoints, epoch metrics, DDP, export."""
 
 from __future__ import annotations
 
@@ -395,7 +395,8 @@ def _train(
     )  # steps/epoch
     if spe == 0:
         raise DatasetError(
-            f"{len(train_ds)} training samples over {d.world} ranks: fewer than batch {spec.batch_size}"
+            f"{len(train_ds)} training samples over {d.world} ranks: "
+            f"fewer than batch {spec.batch_size}"
         )
     total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
     epochs = math.ceil(total / spe)

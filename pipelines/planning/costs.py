@@ -147,7 +147,7 @@ def heuristic_costs(
 
 
 def value_arrays(vf, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(values float32 [ix, iy, iv, iphi], lo (4,), spacing (4,)) of anything shaped like a ValueFunction."""
+    """(values float32 [ix, iy, iv, iphi], lo (4,), spacing (4,)) of a ValueFunction-like object."""
     try:
         values, lo, spacing = vf.values, vf.grid.lo, vf.grid.spacing
     except AttributeError as err:
@@ -167,7 +167,8 @@ def value_arrays(vf, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class ReachabilityCost:
-    """TTR(z) + alpha (ttc_max - TTC(z)): the paper's cost, and nothing more (no goal-distance term).
+    """TTR(z) + alpha (ttc_max - TTC(z)): the paper's cost, and nothing more
+    (no goal-distance term).
 
     The TTR belongs to one goal; `goal_xy` (if given) is checked against the planner's goal, and
     `with_goal(goal_xy, ttr)` swaps in the TTR of a new goal. The caps (the lookups' value off the

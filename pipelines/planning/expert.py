@@ -76,7 +76,7 @@ class Expert:
         return self.grid.points[cs.index[best]].copy(), float(costs[best])
 
     def plan(self, state, goal_xy) -> Plan:
-        """Plan from state (x, y, v, phi) toward goal_xy (world); a stop plan if nothing is feasible."""
+        """Plan from (x, y, v, phi) toward goal_xy (world); a stop plan if nothing is feasible."""
         state = np.asarray(state, dtype=np.float64)
         waypoint, cost = self.choose(state, goal_xy)
         if waypoint is None:
@@ -122,7 +122,7 @@ class Expert:
 
 
 def to_world(local: np.ndarray, state) -> np.ndarray:
-    """Robot-frame states (N, 4: x, y, v, phi) of a robot at state (x, y, v, phi) in the world frame."""
+    """Robot-frame states (N, 4: x, y, v, phi) of a robot at (x, y, v, phi) in the world frame."""
     c, s = np.cos(state[3]), np.sin(state[3])
     out = np.empty_like(local)
     out[:, 0] = state[0] + c * local[:, 0] - s * local[:, 1]

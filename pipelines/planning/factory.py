@@ -20,7 +20,7 @@ def planner_tables(camera: CameraSpec, limits: CarLimits, horizon_s: float):
 
 
 def waypoint_tracker(camera: CameraSpec, limits: CarLimits, horizon_s: float, cost=None) -> Expert:
-    """The MPC expert for a cost; without one it only snaps waypoints to the grid and tracks them."""
+    """The MPC expert for a cost; with none it only snaps waypoints to the grid and tracks them."""
     grid, library = planner_tables(camera, limits, horizon_s)
     return Expert(cost, limits=limits, grid=grid, horizon_s=horizon_s, dt=DT, library=library)
 

@@ -95,7 +95,8 @@ class WaypointGrid:
     ) -> np.ndarray:
         """The candidate (of those where mask is True) closest to waypoint (x, y, theta).
 
-        Distance is sqrt(dx^2 + dy^2 + (heading_weight * wrapped dtheta)^2), heading_weight in m/rad.
+        Distance is sqrt(dx^2 + dy^2 + (heading_weight * wrapped dtheta)^2), heading_weight
+        in m/rad.
         """
         w = np.asarray(waypoint, dtype=float)
         if w.shape != (3,):

@@ -24,7 +24,8 @@ class StateGrid:
         shape = tuple(int(n) for n in shape)
         if len(lo) != 4 or len(hi) != 4 or len(shape) != 4:
             raise ValueError(
-                f"StateGrid: lo, hi and shape need 4 entries (x, y, v, phi), got {lo}, {hi}, {shape}"
+                "StateGrid: lo, hi and shape need 4 entries (x, y, v, phi), "
+                f"got {lo}, {hi}, {shape}"
             )
         if min(shape[:2]) < 2 or shape[2] < 3 or shape[3] < 3:
             raise ValueError(

@@ -138,7 +138,7 @@ def _clearance_gradient(clear, ix, iy, step):
 
 @numba.njit(cache=True, error_model=ERRORS)
 def goal_hit_fraction(x, y, px, py, gx, gy, r):
-    """Smallest t in [0, 1] where the segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
+    """Smallest t in [0, 1] where segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
     dx, dy, ox, oy = px - x, py - y, x - gx, y - gy
     c = ox * ox + oy * oy - r * r
     if c <= 0.0:
@@ -177,7 +177,7 @@ def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _ghost_source(free, jx, jy, cx, cy):
-    """Cell corner (dx, dy) standing in for the obstacle corner (cx, cy): an edge neighbour if free."""
+    """Cell corner (dx, dy) standing in for obstacle corner (cx, cy): an edge neighbour if free."""
     if free[jx + 1 - cx, jy + cy]:
         return 1 - cx, cy
     if free[jx + cx, jy + 1 - cy]:
@@ -260,7 +260,7 @@ def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _row_weight(r, k, f):
-    """Weight of slab row (or column) r in a linear interpolation between k and k + 1 at fraction f."""
+    """Weight of slab row/column r in a linear interpolation between k and k + 1 at fraction f."""
     return 1.0 - f if r == k else (f if r == k + 1 else 0.0)
 
 
@@ -345,7 +345,8 @@ def _lattice_step(
     room,
     weights,
 ):
-    """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes jv, jp in v, phi.
+    """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes
+    jv, jp in v, phi.
 
     Only x, y are interpolated, so a step that lands on v and phi nodes adds no v or phi
     interpolation error. The node's own weight is solved for, as in _game. The goal is checked
@@ -391,7 +392,8 @@ def _lattice_step(
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
 def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
-    """Lattice step c: tau, displacement at tau / 2 and at tau before the xy disturbance, and the v, phi nodes it lands on.
+    """Lattice step c: tau, displacement at tau / 2 and at tau before the xy disturbance, and the
+    v, phi nodes it lands on.
 
     c = 0 straight on at constant speed; 1, 2 an arc one slice right, left; 3 to 6 one v node up
     (3, 4) or down (5, 6) while turning one slice right or left.
@@ -440,7 +442,8 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
 def _lattice_steps(
     values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy, weights
 ):
-    """Best TTR over the steps that land on v and phi nodes (the control cancels the heading disturbance).
+    """Best TTR over the steps that land on v and phi nodes (the control cancels the heading
+    disturbance).
 
     Straight on at constant speed (the foot up to LONG_CELLS away), exact arcs turning one phi
     slice at the net rate w_max - d_phi, and one v node up or down while turning one slice.
@@ -562,7 +565,8 @@ def update_node(
         return tau if ttc else straight
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
     best = max(_game(slab, w_self, iv - bv, tab, iv, ttc, cap), 0.0)
-    # max over the disturbance of min(game, straight) = min(max, straight): straight ignores its sign
+    # max over the disturbance of min(game, straight) = min(max, straight):
+    # straight ignores its sign
     return min(cap, best, straight)
 
 
@@ -619,7 +623,8 @@ def _sweep_quadrant(
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
-                    # both value functions are iterated down from the cap: keep the sequence monotone
+                    # both value functions are iterated down from the cap:
+                    # keep the sequence monotone
                     new = min(
                         old,
                         update_node(

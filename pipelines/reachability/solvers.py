@@ -30,7 +30,8 @@ def _check_maps(grid: StateGrid, free, clearance):
     free = np.asarray(free)
     if free.shape != grid.shape[:2] or free.dtype != bool:
         raise ValueError(
-            f"free must be a bool array of shape {grid.shape[:2]} (nx, ny), got {free.dtype} {free.shape}"
+            f"free must be a bool array of shape {grid.shape[:2]} (nx, ny), "
+            f"got {free.dtype} {free.shape}"
         )
     if not free.any():
         raise ValueError("free has no traversable node")
@@ -48,7 +49,8 @@ def _params(
     """The kernel's parameter vector."""
     if abs(disturbance.phi) >= limits.w_max:
         raise ValueError(
-            f"heading disturbance {abs(disturbance.phi)} rad/s must be below w_max {limits.w_max} rad/s "
+            f"heading disturbance {abs(disturbance.phi)} rad/s must be below "
+            f"w_max {limits.w_max} rad/s "
             "(otherwise the heading cannot be controlled)"
         )
     par = np.zeros(kernels.N_PAR)
@@ -75,7 +77,7 @@ def _quadrants(grid: StateGrid):
 
 
 def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
-    """Per v node: the step tau (foot within one cell on every axis), speed, slab coordinates and lattice taus."""
+    """Per v node: step tau (foot within a cell per axis), speed, slab coordinates, lattice taus."""
     lo, h, nv = grid.lo_array, grid.spacing, grid.shape[2]
     v = grid.axes[2]
     v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
@@ -100,8 +102,9 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
         rv = np.clip((np.clip(v + t * a, v_lo, v_hi) - lo[2]) / h[2] - bv, 0.0, 2.0)
         k = np.minimum(np.floor(rv), 1.0)
         tab[:, kernels.T_KA + ai], tab[:, kernels.T_FA + ai] = k, rv - k
-    # min over w, max over dphi of p (w + dphi) is -|p| (w_max - d_phi) (TTC: the reverse): the disturbance
-    # only takes turn authority away, so the game over the heading is a choice of net rate
+    # min over w, max over dphi of p (w + dphi) is -|p| (w_max - d_phi) (TTC: the reverse): the
+    # disturbance only takes turn authority away, so the game over the heading is a choice of
+    # net rate
     for wi, w in enumerate((d_phi - w_max, 0.0, w_max - d_phi)):
         rp = np.clip(t * w / h[3] + 1.0, 0.0, 2.0)
         m = np.minimum(np.floor(rp), 1.0)
@@ -157,7 +160,8 @@ def heading_table(grid: StateGrid, tab: np.ndarray) -> np.ndarray:
 
 
 def _turns(heads, col, phi, h, tau):
-    """Turning one slice right, left over tau: displacement at tau / 2 and tau per unit speed and unit acceleration.
+    """Turning one slice right, left over tau: displacement at tau / 2 and tau per unit speed and
+    unit acceleration.
 
     From x' = (v + a t) cos(phi + w t), y' = (v + a t) sin(phi + w t), integrated exactly.
     """
@@ -173,7 +177,7 @@ def _turns(heads, col, phi, h, tau):
 
 
 def _room(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
-    """Distance (m) of each node to the nearest wall or grid edge: steps shorter than it need no wall check."""
+    """Each node's distance (m) to the nearest wall or grid edge: shorter steps skip wall checks."""
     xs, ys = grid.xy_nodes()
     box = np.minimum.reduce([xs - grid.lo[0], grid.hi[0] - xs, ys - grid.lo[1], grid.hi[1] - ys])
     return np.minimum(clear, box)
@@ -233,7 +237,8 @@ def solve_ttr(
     tol: float = 0.01,
     max_iterations: int = 100,
 ) -> ValueFunction:
-    """Minimum time (s) to reach the goal disc (any v, phi) avoiding non-free space, worst-case disturbance.
+    """Minimum time (s) to reach the goal disc (any v, phi) avoiding non-free space,
+    worst-case disturbance.
 
     `free[ix, iy]` marks traversable (x, y) nodes; `clearance[ix, iy]` (optional) is the signed
     distance (m) to the non-free region and places walls between nodes. `cap` where unreachable.
@@ -278,7 +283,8 @@ def solve_ttc(
     tol: float = 0.01,
     max_iterations: int = 100,
 ) -> ValueFunction:
-    """Maximum time (s) before a collision under the worst-case disturbance, capped at `cap`; 0 in obstacles.
+    """Maximum time (s) before a collision under the worst-case disturbance, capped at `cap`;
+    0 in obstacles.
 
     The grid edge counts as a wall. `clearance` as in solve_ttr.
     """

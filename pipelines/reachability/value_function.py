@@ -41,6 +41,7 @@ class ValueFunction:
         states = np.ascontiguousarray(np.atleast_2d(np.asarray(states, np.float64)))
         if states.shape[-1] != 4:
             raise ValueError(
-                f"ValueFunction.interpolate: states must be N x 4 (x, y, v, phi), got {states.shape}"
+                "ValueFunction.interpolate: states must be N x 4 (x, y, v, phi), "
+                f"got {states.shape}"
             )
         return _lookup(self.values, self.grid.lo_array, self.grid.spacing, states, float(self.cap))

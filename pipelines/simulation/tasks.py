@@ -33,7 +33,7 @@ class Task:
         return np.array([x, y, 0.0, phi])
 
     def to_dict(self) -> dict:
-        """JSON form: {task_id, building, start: [x, y, phi], goal: [x, y]} (+ goal_id if shared)."""
+        """As JSON: {task_id, building, start: [x, y, phi], goal: [x, y]} (+ goal_id if shared)."""
         out = {
             "task_id": self.task_id,
             "building": self.building,

@@ -88,7 +88,7 @@ def limits_of(cfg: Config) -> CarLimits:
 
 
 def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
-    """The MPC expert of the given kind for one task, on the value maps of a compute-values artifact."""
+    """The MPC expert of the given kind for one task, on a compute-values artifact's value maps."""
     from pipelines.planning.costs import HeuristicCost, ReachabilityCost
     from pipelines.reachability.maps import read_value_map
 

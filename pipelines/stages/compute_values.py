@@ -1,4 +1,4 @@
-"""`reachnav compute-values`: the TTC map of every building once, and a TTR map per navigation task."""
+"""`reachnav compute-values`: the TTC map of every building once, and a TTR map per task."""
 
 from __future__ import annotations
 
@@ -84,7 +84,7 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
 
 
 def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
-    """The task list, sampled once per artifact (or read from tasks.file) and kept in the artifact."""
+    """The task list, sampled once per artifact (or read from tasks.file), kept in the artifact."""
     path = art.path / TASKS
     if path.is_file():
         return json.loads(path.read_text())
@@ -221,8 +221,9 @@ def check_memory(cfg: Config, buildings: list, workers: int, available: int | No
         need = int(np.prod(shape)) * BYTES_PER_NODE * max(1, workers)
         if need > available:
             raise ConfigError(
-                f"{cfg.source}: building {b.name}: its TTC value map has {' x '.join(map(str, shape))}"
-                f" nodes, {need / 2**30:.1f} GiB on {workers} workers, more than the "
+                f"{cfg.source}: building {b.name}: its TTC value map has "
+                f"{' x '.join(map(str, shape))} nodes, {need / 2**30:.1f} GiB on {workers} "
+                "workers, more than the "
                 f"{available / 2**30:.1f} GiB of memory available; raise values.ttc_spacing, lower "
                 "values.phi_cells or values.v_cells, or run with fewer --workers"
             )

@@ -42,7 +42,7 @@ def compare_experts(cfg: Config, datasets: dict[str, Artifact], n_tasks: int = 6
 
 
 def plot_first_tasks(cfg: Config, records: dict[str, list[dict]], png: Path, n_tasks: int) -> Path:
-    """Every agent's episodes of the first agent's first tasks in its first building, over the map."""
+    """Every agent's episodes of the first agent's first tasks in its first building, on the map."""
     from pipelines.evaluation.metrics import metrics_document
     from pipelines.evaluation.plots import plot_trajectories
     from pipelines.world.pictures import occupancy_picture

@@ -1,4 +1,4 @@
-"""Which artifacts a config asks for, and their keys: the chain config -> values -> data -> models -> metrics."""
+"""The artifacts a config asks for and their keys: config -> values -> data -> models -> metrics."""
 
 from __future__ import annotations
 

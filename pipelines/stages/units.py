@@ -23,7 +23,7 @@ UNIT_SUMMARY = "unit.json"
 
 @dataclass(frozen=True)
 class Unit:
-    """One piece of a stage's work: a name (its folder) and the keyword arguments of its function."""
+    """One piece of a stage's work: a name (its folder) and its function's keyword arguments."""
 
     name: str
     kwargs: dict = field(default_factory=dict)
@@ -184,7 +184,7 @@ def _exit_with_parent(parent: int) -> None:
 
 
 def _dispatch_dask(fn, artifact, todo, scheduler):
-    """Submit the same units to a Dask distributed cluster; workers write to the shared workspace."""
+    """Send the same units to a Dask distributed cluster; workers write to the shared workspace."""
     try:
         from distributed import Client, as_completed
     except ImportError:

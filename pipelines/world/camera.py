@@ -1,4 +1,4 @@
-"""The robot's camera in a building: a headless pyrender (EGL) renderer built once, moved per frame."""
+"""The robot's camera in a building: a pyrender (EGL) renderer built once, moved per frame."""
 
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ DEFAULT_SPEC = CameraSpec()
 
 
 def camera_pose(spec: CameraSpec, x: float, y: float, phi: float) -> np.ndarray:
-    """4x4 world pose of the OpenGL camera (x right, y up, looking along -z) for a robot at (x, y, phi).
+    """4x4 world pose of the OpenGL camera (x right, y up, looking along -z) for a robot at
+    (x, y, phi).
 
     The same axes as `CameraSpec.pixel_rays`: forward (cos t, 0, -sin t), down (-sin t, 0, -cos t),
     right (0, -1, 0) in the robot frame, tilt t below the heading.
@@ -93,7 +94,8 @@ def pyrender_scene(scene: trimesh.Scene, lit: bool = True) -> pyrender.Scene:
 
 
 class Renderer:
-    """Renders the robot's view; the pyrender scene and GL context are built once, per frame only the pose moves.
+    """Renders the robot's view; the pyrender scene and GL context are built once, per frame only
+    the pose moves.
 
     Frames render unlit (pyrender's FLAT mode) with the lighting baked into the colours: ambient
     plus a fixed sun, see `shade`. `lit=False` skips the shading and shows the exact scene colours
@@ -130,14 +132,15 @@ class Renderer:
         return self._gl.render(self._scene, flags=flags, seg_node_map=seg_node_map)
 
     def render(self, x: float, y: float, phi: float):
-        """The view of a robot at (x, y) with heading phi: uint8 (H, W, 3), or (rgb, depth) if depth=True."""
+        """The view from (x, y) with heading phi: uint8 (H, W, 3), or (rgb, depth) if depth=True."""
         color, _ = self._render(x, y, phi, pyrender.RenderFlags.FLAT)
         rgb = np.ascontiguousarray(color[..., :3])
         return (rgb, self.render_depth(x, y, phi)) if self.depth else rgb
 
     def render_depth(self, x: float, y: float, phi: float) -> np.ndarray:
-        """Depth float32 (H, W) in metres along the optical axis (z-depth) at pixel centres; inf where empty."""
-        # SEG turns multisampling off, so depth is taken at pixel centres rather than at an MSAA sample.
+        """Depth float32 (H, W): metres along the optical axis at pixel centres; inf where empty."""
+        # SEG turns multisampling off, so depth is taken at pixel centres rather than at an
+        # MSAA sample.
         flags = pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.SEG
         depth = self._render(x, y, phi, flags, seg_node_map=self._all_meshes)
         return np.where(depth > 0, depth, np.inf).astype(np.float32)

@@ -39,14 +39,14 @@ class CameraSpec:
         return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
     def pixel_to_floor(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Floor points (N x 2, robot frame) seen at pixels (u, v); NaN where the ray misses the floor."""
+        """Floor points (N x 2, robot frame) at pixels (u, v); NaN where a ray misses the floor."""
         rays = self.pixel_rays(u, v)
         with np.errstate(divide="ignore", invalid="ignore"):
             s = np.where(rays[..., 2] < -1e-9, self.height_m / -rays[..., 2], np.nan)
         return rays[..., :2] * s[..., None]
 
     def floor_to_pixel(self, xy: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (N x 2: u, v) of floor points (N x 2, robot frame); NaN behind the camera."""
+        """Pixels (N x 2: u, v) of floor points (N x 2, robot frame); NaN behind the camera."""
         p = np.column_stack(
             [xy[..., 0].ravel(), xy[..., 1].ravel(), np.full(xy[..., 0].size, -self.height_m)]
         )

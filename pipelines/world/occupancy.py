@@ -21,7 +21,8 @@ class MapError(ReachnavError, ValueError):
 
 @dataclass(frozen=True, eq=False)
 class OccupancyMap:
-    """A building floor as a grid: `occupied[iy, ix]`, cell centres at origin + (ix + 0.5, iy + 0.5) * res.
+    """A building floor as a grid: `occupied[iy, ix]`, cell centres at
+    origin + (ix + 0.5, iy + 0.5) * res.
 
     `unknown` cells (never observed) are not traversable. Obstacles are dilated by `robot_radius`,
     so the robot centre may go wherever `free` is True.
@@ -38,11 +39,13 @@ class OccupancyMap:
     def __post_init__(self):
         if self.occupied.ndim != 2 or self.occupied.dtype != bool:
             raise MapError(
-                f"{self.name}: occupancy must be a 2D boolean grid, got {self.occupied.dtype} {self.occupied.shape}"
+                f"{self.name}: occupancy must be a 2D boolean grid, "
+                f"got {self.occupied.dtype} {self.occupied.shape}"
             )
         if not self.free.any():
             raise MapError(
-                f"{self.name}: the map has no free space once obstacles are dilated by {self.robot_radius} m"
+                f"{self.name}: the map has no free space once obstacles are dilated "
+                f"by {self.robot_radius} m"
             )
 
     @property
@@ -64,7 +67,8 @@ class OccupancyMap:
 
     @cached_property
     def clearance(self) -> np.ndarray:
-        """Signed distance (m) from each cell centre to the nearest blocked cell's face; negative inside.
+        """Signed distance (m) from each cell centre to the nearest blocked cell's face;
+        negative inside.
 
         Beyond the grid counts as blocked, so an open map edge is a wall.
         """
@@ -113,7 +117,7 @@ class OccupancyMap:
         return out
 
     def sample(self, grid: np.ndarray, xy: np.ndarray, outside: float) -> np.ndarray:
-        """Bilinear interpolation of a cell-centred grid at points (N x 2); `outside` beyond the grid."""
+        """Bilinear interpolation of a cell-centred grid at points (N x 2); `outside` beyond it."""
         xy = np.asarray(xy, float)
         fx = (xy[..., 0] - self.origin[0]) / self.resolution - 0.5
         fy = (xy[..., 1] - self.origin[1]) / self.resolution - 0.5
@@ -126,7 +130,8 @@ class OccupancyMap:
         return self.sample(self.signed_distance, xy, outside=-self.robot_radius)
 
     def geodesic_distance(self, goal_xy) -> np.ndarray:
-        """Shortest-path distance (m) through free space from every cell to the goal; inf if cut off.
+        """Shortest-path distance (m) through free space from every cell to the goal;
+        inf if cut off.
 
         Solved by fast marching (scikit-fmm) on the cell grid, with the dilated obstacles masked.
         """

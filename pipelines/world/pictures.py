@@ -1,4 +1,4 @@
-"""Pictures of buildings: the occupancy map, camera views from a few poses, and both in one overview."""
+"""Pictures of buildings: the occupancy map, camera views from a few poses, both in one overview."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ N_HEADINGS = 16
 
 
 def occupancy_picture(map: OccupancyMap) -> np.ndarray:
-    """uint8 RGB (ny, nx, 3), y up: free white, obstacles black, the dilation band grey, unknown blue."""
+    """uint8 RGB (ny, nx, 3), y up: free white, obstacles black, dilation grey, unknown blue."""
     image = np.empty(map.shape + (3,), np.uint8)
     image[:] = DILATION_RGB
     image[map.free] = FREE_RGB
@@ -99,7 +99,7 @@ def _legend_patches(map: OccupancyMap) -> list:
 
 
 def building_overview(building_map: OccupancyMap, renderer, poses: np.ndarray, out_png) -> Path:
-    """One PNG: the occupancy map with the poses drawn as arrows above the camera views from them."""
+    """One PNG: the occupancy map with the poses as arrows, above the camera views from them."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

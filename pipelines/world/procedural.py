@@ -1,4 +1,4 @@
-"""Seeded procedural floor plans: BSP rooms off a corridor, joined by doors, with furniture clutter."""
+"""Seeded floor plans: BSP rooms off a corridor, joined by doors, with furniture clutter."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ class ProceduralSpec:
         return lo, hi
 
     def door_ranges(self) -> dict[str, tuple[float, float]]:
-        """The door width ranges (m) the mixture draws from, by field (a share of 0 or 1 drops one)."""
+        """Door width ranges (m) the mixture draws from, by field (a share of 0 or 1 drops one)."""
         share = self.narrow_door_fraction
         used = {"door_width_m": share < 1, "narrow_door_m": share > 0}
         return {name: getattr(self, name) for name, drawn in used.items() if drawn}
@@ -94,7 +94,10 @@ class ProceduralSpec:
         if self.min_room_m < hi + 2 * CORNER_MARGIN_M or self.max_room_m < self.min_room_m:
             yield f"need max_room_m >= min_room_m >= widest door ({hi} m) + {2 * CORNER_MARGIN_M} m"
         if min(self.width_m, self.height_m) < self.min_room_m + 2 * self.wall_thickness_m:
-            yield f"a {self.width_m} x {self.height_m} m building cannot hold one {self.min_room_m} m room"
+            yield (
+                f"a {self.width_m} x {self.height_m} m building cannot hold "
+                f"one {self.min_room_m} m room"
+            )
         if (
             not 0.0 <= self.clutter_density < 1.0
             or not 0 < self.furniture_m[0] <= self.furniture_m[1]
@@ -249,7 +252,7 @@ def _split(rng, rect, c: _Cells, doors: list) -> list:
 
 
 def _cut_position(rng, rect, axis: int, c: _Cells, doors: list):
-    """A random wall start along `axis` leaving two rooms and touching no door; None if none fits."""
+    """A random wall start along `axis` leaving two rooms, touching no door; None if none fits."""
     lo_a, hi_a = rect[axis], rect[axis + 2]
     lo_b, hi_b = rect[1 - axis], rect[3 - axis]
     cand = np.arange(lo_a + c.room, hi_a - c.room - c.t + 1)

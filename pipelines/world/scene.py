@@ -1,4 +1,4 @@
-"""3D scenes for the camera: an occupancy map extruded into a coloured floor, walls and furniture."""
+"""3D scenes for the camera: an occupancy map extruded to a coloured floor, walls and furniture."""
 
 from __future__ import annotations
 
@@ -17,15 +17,17 @@ TILE_CONTRAST = (
     0.07  # floor tiles alternate +-7 % brightness: a texture cue for distance and motion
 )
 
-# HSV ranges (hue is always uniform): floors mid-dark and muted, walls light and pale, furniture saturated.
-# Value ranges keep every wall brighter than every floor even after the camera's shading (0.69-0.97).
+# HSV ranges (hue is always uniform): floors mid-dark and muted, walls light and pale, furniture
+# saturated. Value ranges keep every wall brighter than every floor even after the camera's
+# shading (0.69-0.97).
 FLOOR_SV = ((0.25, 0.55), (0.30, 0.55))
 WALL_SV = ((0.05, 0.25), (0.85, 0.97))
 FURNITURE_SV = ((0.50, 0.85), (0.35, 0.80))
 
 
 def grid_rectangles(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cover the cells with `keys >= 0` by rectangles of equal key: (R x 4 [iy0, iy1, ix0, ix1), R keys).
+    """Cover the cells with `keys >= 0` by rectangles of equal key:
+    (R x 4 [iy0, iy1, ix0, ix1), R keys).
 
     Horizontal runs of equal key in each row are merged with identical runs in the rows above.
     """
@@ -63,7 +65,7 @@ def _unit_box() -> tuple[np.ndarray, np.ndarray]:
 
 
 def boxes_mesh(lo: np.ndarray, hi: np.ndarray, colors: np.ndarray) -> trimesh.Trimesh:
-    """One mesh of axis-aligned boxes from corners lo, hi (R x 3), face colours per box (R x 3 uint8)."""
+    """A mesh of axis-aligned boxes (corners lo, hi: R x 3), face colours per box (R x 3 uint8)."""
     unit_v, unit_f = _unit_box()
     verts = lo[:, None, :] + unit_v[None] * (hi - lo)[:, None, :]
     faces = unit_f[None] + len(unit_v) * np.arange(len(lo))[:, None, None]
@@ -74,7 +76,7 @@ def boxes_mesh(lo: np.ndarray, hi: np.ndarray, colors: np.ndarray) -> trimesh.Tr
 
 
 def quads_mesh(lo: np.ndarray, hi: np.ndarray, colors: np.ndarray) -> trimesh.Trimesh:
-    """Upward-facing floor quads at z = 0 from corners lo, hi (R x 2), one colour each (R x 3 uint8)."""
+    """Floor quads facing up at z = 0 from corners lo, hi (R x 2), one colour each (R x 3 uint8)."""
     x0, y0, x1, y1 = lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]
     z = np.zeros_like(x0)
     verts = np.stack(
@@ -99,7 +101,7 @@ def random_colors(rng: np.random.Generator, n: int, sv: tuple) -> np.ndarray:
 
 
 def region_labels(map: OccupancyMap, rooms: np.ndarray | None) -> np.ndarray:
-    """A room label (>= 0) for every cell: the given room, or the free connected region; walls take the nearest."""
+    """Room label (>= 0) per cell: given room or free connected region; walls take the nearest."""
     if rooms is None:
         labels, _ = ndimage.label(~map.blocked)
         labels = labels - 1

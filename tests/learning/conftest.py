@@ -1,4 +1,4 @@
-"""Synthetic shards whose labels are simple functions of a bright bar's image column and the goal."""
+"""Synthetic shards whose labels are simple functions of a bright bar's image column and goal."""
 
 import numpy as np
 import pytest
@@ -10,7 +10,7 @@ K = 5
 
 
 def synthetic_columns(n: int, seed: int, first_episode: int = 0, controls: bool = True) -> dict:
-    """n samples in episodes of 10: a vertical bar at column c, its red level rising with c; labels from c, goal."""
+    """n samples, episodes of 10: a vertical bar at column c, redder with c; labels from c, goal."""
     rng = np.random.default_rng(seed)
     col = rng.integers(2, SIZE - 2, n)
     u = (col - (SIZE - 1) / 2) / ((SIZE - 1) / 2)  # bar position in [-1, 1]

@@ -1,4 +1,4 @@
-"""Training: both heads learn the synthetic task, exact resume, exports, early errors, 2-process DDP."""
+"""Both heads learn the synthetic task, exact resume, exports, early errors, 2-process DDP."""
 
 import json
 import os

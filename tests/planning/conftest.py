@@ -1,4 +1,4 @@
-"""Fixtures for the planner tests: hand-built value maps (anything with .values, .grid.lo/.spacing)."""
+"""Planner test fixtures: hand-built value maps (anything with .values, .grid.lo/.spacing)."""
 
 from types import SimpleNamespace
 

@@ -1,4 +1,4 @@
-"""TTR against open-space analytic times, invariants, and a wall with a door (geodesic reference)."""
+"""TTR vs open-space analytic times, invariants, and a wall with a door (geodesic reference)."""
 
 import numpy as np
 import pytest
@@ -62,7 +62,9 @@ def test_turning_around_costs_more_than_facing(open_ttr):
 
 
 def _turn_then_straight(x, y, phi, turn):
-    """Dubins-style time at v_max: turn at w_max (turn +1 left, -1 right) until facing the goal, then straight on."""
+    """Dubins-style time at v_max: turn at w_max (turn +1 left, -1 right) until facing the goal,
+    then straight on.
+    """
     r = LIM.v_max / LIM.w_max
     th = np.linspace(0.0, 2.0 * np.pi, 100001)
     h = phi + turn * th
@@ -81,7 +83,8 @@ def test_full_speed_turns_match_dubins_paths(open_ttr):
     want = [min(_turn_then_straight(*s, 1), _turn_then_straight(*s, -1)) for s in states]
     got = open_ttr["none"].interpolate([(x, y, LIM.v_max, phi) for x, y, phi in states])
     assert np.allclose(got, want, rtol=0.03)
-    # the goal behind: slowing down for a tighter turn may beat the constant-speed path, never lose to it
+    # the goal behind: slowing down for a tighter turn may beat the constant-speed path, never
+    # lose to it
     behind = (3.0, 2.5, 0.0)
     assert open_ttr["none"].interpolate([(3.0, 2.5, LIM.v_max, 0.0)])[0] <= 1.03 * min(
         _turn_then_straight(*behind, 1), _turn_then_straight(*behind, -1)
@@ -104,7 +107,7 @@ def test_goal_outside_or_in_obstacle_raises(open_grid):
 
 
 def _door_world():
-    """8 m x 5 m: a 0.4 m wall at x = 4 with a 1 m door at y in [3.5, 4.5]; goal in the west room."""
+    """8 x 5 m: a 0.4 m wall at x = 4 with a 1 m door at y in [3.5, 4.5]; goal in the west room."""
     h = 0.1
     grid = StateGrid((0.0, 0.0, 0.0, -np.pi), (8.0, 5.0, 0.6, np.pi), (81, 51, 7, 16))
     xs, ys = grid.xy_nodes()

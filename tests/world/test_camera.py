@@ -1,4 +1,4 @@
-"""Renderer: its pose agrees with CameraSpec's geometry; depth, wall/floor split, reuse and caching."""
+"""Renderer: its pose matches CameraSpec's geometry; depth, wall/floor split, reuse and caching."""
 
 import numpy as np
 import pytest
@@ -135,7 +135,8 @@ def test_render_moves_only_the_camera(room):
 def test_camera_pose_matches_the_spec_axes():
     spec = CameraSpec(tilt_deg=30.0)
     pose = camera_pose(spec, 1.0, 2.0, np.pi / 2)
-    # Optical axis (-z of the GL camera) = the spec's forward ray at the image centre, rotated by phi.
+    # Optical axis (-z of the GL camera) = the spec's forward ray at the image centre,
+    # rotated by phi.
     forward = spec.pixel_rays(np.array([spec.width / 2]), np.array([spec.height / 2]))[0]
     np.testing.assert_allclose(-pose[:3, 2], [-forward[1], forward[0], forward[2]], atol=1e-12)
     np.testing.assert_allclose(pose[:3, 3], [1.0, 2.0, spec.height_m])

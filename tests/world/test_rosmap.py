@@ -1,4 +1,4 @@
-"""ROS map_server maps: real maps of the ROS navigation stack, hand-written PGM/PNG images, and errors."""
+"""ROS map_server maps: real maps of the ROS nav stack, hand-written PGM/PNG images, and errors."""
 
 from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""Extrusion of occupancy maps: rectangle cover, geometry heights and placement, colours per room."""
+"""Extruding occupancy maps: rectangle cover, geometry heights and placement, colours per room."""
 
 import numpy as np
 import pytest
@@ -10,7 +10,7 @@ RES = 0.1
 
 
 def two_rooms():
-    """12 x 8 m: outer walls, a dividing wall at x = 6 m with a door, a 0.5 x 0.5 m table in room 0."""
+    """12 x 8 m: outer walls, a wall at x = 6 m with a door, a 0.5 x 0.5 m table in room 0."""
     g = np.zeros((80, 120), bool)
     g[:2] = g[-2:] = g[:, :2] = g[:, -2:] = True
     g[:, 60:62] = True
