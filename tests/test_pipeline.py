@@ -189,11 +189,43 @@ def test_a_damaged_shard_is_redone(finished, tmp_path):
     verify = reachnav(ws, "verify", check=False)
     assert verify.returncode != 0 and "DAMAGED" in verify.stdout
     train = reachnav(ws, "train", "--force", check=False)
-    assert train.returncode != 0 and "damaged shards" in train.stderr
+    assert train.returncode != 0 and "damaged since written: shard-" in train.stderr
+    assert "run `reachnav generate` to redo them" in train.stderr
     out = reachnav(ws, "--workers", "1", "generate").stdout
     assert "damaged units" in out
     assert array_digests(ws / "generate") == array_digests(finished[0] / "generate")
     assert reachnav(ws, "verify").returncode == 0
+
+
+def test_no_stage_reads_a_damaged_value_map_or_model(finished, tmp_path):
+    import shutil
+
+    ws = tmp_path / "ws"
+    shutil.copytree(finished[0] / "compute-values", ws / "compute-values")
+    values = next(p for p in (ws / "compute-values").iterdir() if p.is_dir())
+    ttc = next(values.glob("units/ttc-*"))
+    chunk = next(
+        p
+        for p in sorted((ttc / "values.zarr" / "value").rglob("*"))
+        if p.is_file() and p.name != "zarr.json"
+    )
+    chunk.unlink()  # a deleted chunk reads as zeros: TTC 0 everywhere in it
+    gen = reachnav(ws, "generate", check=False)
+    assert gen.returncode == 2 and f"damaged since written: {ttc.name}" in gen.stderr
+    assert "run `reachnav compute-values` to redo them" in gen.stderr
+    assert not (ws / "generate").exists() or not any((ws / "generate").glob("*/manifest.json"))
+    assert "damaged units" in reachnav(ws, "--workers", "1", "compute-values").stdout
+    assert array_digests(ws / "compute-values") == array_digests(finished[0] / "compute-values")
+
+    shutil.rmtree(ws)
+    shutil.copytree(finished[0], ws)
+    model = next((ws / "train").glob("*/model.pt"))
+    model.write_bytes(model.read_bytes()[:-100])  # truncated
+    ev = reachnav(ws, "evaluate", "--force", check=False)
+    assert ev.returncode == 2 and "damaged since written: model.pt" in ev.stderr
+    assert "run `reachnav train` to redo them" in ev.stderr
+    verify = reachnav(ws, "verify", check=False)
+    assert verify.returncode != 0 and "DAMAGED: model.pt" in verify.stdout
 
 
 def test_bad_input_is_one_clear_line(tmp_path):

@@ -49,9 +49,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
-    "generate": (3, "4a6b678e0652"),
-    "train": (1, "50df2940a212"),
-    "evaluate": (4, "692f4e6dae2b"),
+    "generate": (3, "fa4d59872a0b"),
+    "train": (1, "1330fe019a46"),
+    "evaluate": (4, "cdcc5a522009"),
 }
 
 

@@ -125,6 +125,21 @@ def require(art: Artifact, what: str, how: str) -> dict:
     return art.manifest()
 
 
+def require_intact(art: Artifact, what: str, how: str) -> dict:
+    """require(), and the artifact's units and files still match their digests: a stage never
+    reads damaged input (a deleted chunk reads as zeros); the error names what and how to redo."""
+    from pipelines.stages.units import damaged
+
+    manifest = require(art, what, how)
+    bad = damaged(art, manifest)
+    if bad:
+        shown = ", ".join(bad[:4]) + (f" and {len(bad) - 4} more" if len(bad) > 4 else "")
+        raise StoreError(
+            f"{what} ({art.path}): damaged since written: {shown}; run `{how}` to redo them"
+        )
+    return manifest
+
+
 def finished(stage: str, art: Artifact, force: bool) -> str | None:
     """The closing line when an artifact is done and intact; None when there is work to do.
 

@@ -55,6 +55,8 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
+    for what, upstream in _inputs(cfg, plan).items():
+        common.require_intact(upstream, what, f"reachnav {upstream.stage}")
     hz0, train = cfg.evaluate.replan_hz, training_sample(all_tasks, cfg.evaluate.train_tasks)
     units = [
         unit
@@ -136,6 +138,18 @@ def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], su
         )
         for i in range(0, len(tasks), CHUNK)
     ]
+
+
+def _inputs(cfg: Config, plan: Plan) -> dict:
+    """What the agents read, by description: the value maps of each expert, each network."""
+    out = {"the test tasks": plan.values["dstb"]}
+    for agent in cfg.evaluate.agents:
+        kind, _, expert = agent.partition("-")
+        if kind == "expert":
+            out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
+        elif (kind, expert) in plan.train:
+            out[f"the model {agent}"] = plan.train[(kind, expert)]
+    return out
 
 
 def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:

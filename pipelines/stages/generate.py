@@ -100,6 +100,8 @@ def generate_dataset(
     skip = common.finished(f"generate [{expert}]", art, force)
     if skip:
         return skip
+    for upstream in dict.fromkeys([values, tasks_art]):
+        common.require_intact(upstream, "the value maps", how)
     start = time.perf_counter()
     with art.lock():
         units = shard_units(cfg, expert, tasks, values)

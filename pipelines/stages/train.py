@@ -8,7 +8,7 @@ import time
 
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
-from pipelines.stages.units import damaged_units
+from pipelines.stages.units import file_digest
 from pipelines.store import MODEL_FILE, Artifact, StoreError
 
 
@@ -25,16 +25,11 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
 
     cfg: Config = session.config
     label = f"train [{head}-{expert}]"
-    manifest = common.require(data, f"the {expert} dataset", "reachnav generate")
-    bad = damaged_units(data, manifest.get("units", {}))
-    if bad:
-        raise StoreError(
-            f"{data.path}: damaged shards {', '.join(bad)}; rerun `reachnav generate` "
-            "to redo them before training"
-        )
+    common.require(data, f"the {expert} dataset", "reachnav generate")
     skip = common.finished(label, art, force)
     if skip:
         return skip
+    manifest = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
     shards = [str(data.path / s["path"]) for s in manifest["shards"] if s["samples"] > 0]
     if not shards:
         raise StoreError(
@@ -70,6 +65,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
                     "head": head,
                     "expert": expert,
                     "model": MODEL_FILE,
+                    "files": {MODEL_FILE: file_digest(art.path / MODEL_FILE)},
                     "summary": summary,
                     "split": split,
                 },

@@ -68,6 +68,15 @@ def unit_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
+def file_digest(path: Path) -> str:
+    """sha256 of one file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def damaged_units(artifact: Artifact, recorded: dict) -> list[str]:
     """Units whose files no longer match the digests recorded in the manifest (or are gone)."""
     bad = []
@@ -78,14 +87,25 @@ def damaged_units(artifact: Artifact, recorded: dict) -> list[str]:
     return bad
 
 
+def damaged(artifact: Artifact, manifest: dict) -> list[str]:
+    """The units and top-level files (a model) of a manifest that no longer match their digests."""
+    bad = damaged_units(artifact, manifest.get("units", {}))
+    for name, digest in manifest.get("files", {}).items():
+        path = artifact.path / name
+        if not path.is_file() or file_digest(path) != digest:
+            bad.append(name)
+    return bad
+
+
 def repair(artifact: Artifact) -> list[str]:
     """Check a finished artifact; drop its damaged units and its manifest so a rerun redoes them."""
     if not artifact.done:
         return []
-    bad = damaged_units(artifact, artifact.manifest().get("units", {}))
+    bad = damaged(artifact, artifact.manifest())
     if bad:
         for name in bad:
-            remove_path(artifact.unit_path(name))
+            if name in artifact.manifest().get("units", {}):
+                remove_path(artifact.unit_path(name))
         artifact.manifest_path.unlink()
     return bad
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pipelines.stages import common
-from pipelines.stages.units import damaged_units
+from pipelines.stages.units import damaged as damaged_in
 from pipelines.store import StoreError
 
 
@@ -16,7 +16,7 @@ def run(session, force: bool = False):
             yield f"{label:40s} {art.key}  " + (art.damage or "not finished")
             continue
         checked += 1
-        bad = damaged_units(art, art.manifest().get("units", {}))
+        bad = damaged_in(art, art.manifest())
         damaged += len(bad)
         state = "ok" if not bad else f"DAMAGED: {', '.join(bad)} (rerun `reachnav {stage}`)"
         yield f"{label:40s} {art.key}  {state}"
