@@ -197,21 +197,40 @@ class Artifact:
             )
         return data
 
-    def write_manifest(self, body: dict, config: dict, upstream: dict[str, str]) -> dict:
-        """Finish the artifact: record version, config, packages and upstream keys, atomically."""
+    def write_manifest(self, body: dict, config: dict, upstream: dict[str, Artifact]) -> dict:
+        """Finish the artifact: record version, config, packages and the upstream artifacts it
+        read (their keys and content digests), atomically."""
         data = {
             "stage": self.stage,
             "key": self.key,
             "format_version": self.version,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "config": config,
-            "upstream": upstream,
+            "upstream": {name: art.key for name, art in upstream.items()},
+            "upstream_content": {name: art.content_digest() for name, art in upstream.items()},
             "packages": package_versions(),
             "provenance": provenance(),
             **body,
         }
         write_json_atomic(self.manifest_path, data)
         return data
+
+    def content_digest(self) -> str:
+        """sha256 over the digests the manifest records for its units and files: what a
+        downstream artifact read (a redone unit with other bytes changes it)."""
+        m = self.manifest()
+        recorded = {
+            "units": {n: u.get("digest") for n, u in m.get("units", {}).items()},
+            "files": m.get("files", {}),
+        }
+        return hashlib.sha256(json.dumps(recorded, sort_keys=True).encode()).hexdigest()
+
+    def changed_upstream(self, upstream: dict[str, Artifact]) -> list[str]:
+        """The finished upstream artifacts whose content differs from what this one read."""
+        read = self.manifest().get("upstream_content", {})
+        return [
+            n for n, a in upstream.items() if n in read and a.done and read[n] != a.content_digest()
+        ]
 
     def unit_path(self, name: str) -> Path:
         """Final location of a work unit, checked to be one folder inside this artifact's units/."""

@@ -239,3 +239,21 @@ def test_manifests_record_code_revision_python_and_platform(tmp_path):
     assert prov["python"] == platform.python_version() and prov["platform"]
     assert prov["code_revision"]  # the git revision of this checkout
     assert art.manifest()["provenance"] == prov
+
+
+def test_an_artifact_made_from_since_changed_upstream_content_is_redone(tmp_path):
+    from pipelines.stages.common import finished
+
+    store = Store(tmp_path)
+    up = store.artifact("compute-values", {"a": 1}, {}, 1)
+    with up.lock():
+        up.write_manifest({"units": {"ttc-b": {"digest": "d1"}}}, {}, {})
+    down = store.artifact("generate", {"b": 1}, {"values": up.key}, 1)
+    with down.lock():
+        (down.path / "units" / "shard-00000").mkdir(parents=True)
+        down.write_manifest({"units": {}}, {}, {"values": up})
+    assert finished("generate", down, False, {"values": up}).startswith("generate")
+    with up.lock():  # the unit was redone and came out with other bytes
+        up.write_manifest({"units": {"ttc-b": {"digest": "d2"}}}, {}, {})
+    assert finished("generate", down, False, {"values": up}) is None
+    assert not down.done and not (down.path / "units").exists()

@@ -49,9 +49,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
-    "generate": (3, "fa4d59872a0b"),
-    "train": (1, "1330fe019a46"),
-    "evaluate": (4, "cdcc5a522009"),
+    "generate": (3, "7e0295148b3e"),
+    "train": (1, "46fd3e6f8534"),
+    "evaluate": (4, "78e51f20c86f"),
 }
 
 

@@ -140,10 +140,11 @@ def require_intact(art: Artifact, what: str, how: str) -> dict:
     return manifest
 
 
-def finished(stage: str, art: Artifact, force: bool) -> str | None:
+def finished(stage: str, art: Artifact, force: bool, upstream: dict | None = None) -> str | None:
     """The closing line when an artifact is done and intact; None when there is work to do.
 
-    `--force` forgets the artifact; damaged units of a finished one are dropped so they are redone.
+    `--force` forgets the artifact; damaged units of a finished one are dropped so they are redone;
+    one made from upstream content that has changed since (a repair with other bytes) is redone.
     """
     from pipelines.stages.units import repair
 
@@ -151,6 +152,12 @@ def finished(stage: str, art: Artifact, force: bool) -> str | None:
         with art.lock():  # never delete what another process is writing
             art.reset()
     if not art.done:
+        return None
+    changed = art.changed_upstream(upstream or {})
+    if changed:
+        print(f"{stage} {art.key}: {', '.join(changed)} changed since it was made, redoing it")
+        with art.lock():
+            art.reset()
         return None
     bad = repair(art)
     if bad:

@@ -27,7 +27,7 @@ def run(session, force: bool = False, replot: bool = False):
     if replot:
         yield redraw(session.config, art)
         return
-    skip = common.finished("evaluate", art, force)
+    skip = common.finished("evaluate", art, force, _upstream(plan))
     if skip:
         yield f"{skip}\nreport: {art.path / REPORT}"
         return
@@ -92,7 +92,7 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
                 "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
             },
             cfg.to_dict(),
-            {k: a.key for k, a in _upstream(plan).items()},
+            _upstream(plan),
         )
     wall = time.perf_counter() - start
     lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]

@@ -97,7 +97,8 @@ def generate_dataset(
             f"{values.path}: every training task is unreachable by the value maps; "
             "see unreachable_tasks in its manifest"
         )
-    skip = common.finished(f"generate [{expert}]", art, force)
+    inputs = {"values": values, "tasks": tasks_art}
+    skip = common.finished(f"generate [{expert}]", art, force, inputs)
     if skip:
         return skip
     for upstream in dict.fromkeys([values, tasks_art]):
@@ -132,7 +133,7 @@ def generate_dataset(
                 "pictures": pictures,
             },
             cfg.to_dict(),
-            {"values": values.key, "tasks": tasks_art.key},
+            inputs,
         )
     wall = time.perf_counter() - start
     samples = sum(s["samples"] for s in shards)

@@ -26,7 +26,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
     cfg: Config = session.config
     label = f"train [{head}-{expert}]"
     common.require(data, f"the {expert} dataset", "reachnav generate")
-    skip = common.finished(label, art, force)
+    skip = common.finished(label, art, force, {"generate": data})
     if skip:
         return skip
     manifest = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
@@ -70,7 +70,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
                     "split": split,
                 },
                 cfg.to_dict(),
-                {"generate": data.key},
+                {"generate": data},
             )
     wall = time.perf_counter() - start
     return (
