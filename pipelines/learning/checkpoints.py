@@ -9,6 +9,7 @@ refused) is skipped with a warning: training resumes from the one before, or sta
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import re
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 
 from pipelines.errors import ReachnavError
+from pipelines.store import PARTIAL
 
 KEEP = 3  # checkpoints kept besides the one LAST points to
 STEP_FILE = re.compile(r"step-\d{6,}\.pt")
@@ -123,7 +125,7 @@ def checkpoint_dir(out_dir) -> Path:
 
 def _atomic_write(path: Path, write) -> None:
     """Write through a temporary file, fsync, then os.replace (readers never see a partial file)."""
-    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}{PARTIAL}")  # cleaned with other leftovers
     with open(tmp, "wb") as fh:
         write(fh)
         fh.flush()
@@ -138,11 +140,34 @@ def save_checkpoint(out_dir, step: int, state: dict) -> Path:
     path = folder / f"step-{step:06d}.pt"
     state = plain(state, "checkpoint")
     _atomic_write(path, lambda fh: torch.save(state, fh))
+    _atomic_write(_digest_file(path), lambda fh: fh.write(_sha256(path).encode() + b"\n"))
     _atomic_write(folder / "LAST", lambda fh: fh.write(path.name.encode() + b"\n"))
     for old in sorted(folder.glob("step-*.pt"))[:-KEEP]:
         if old != path:
             old.unlink(missing_ok=True)
+            _digest_file(old).unlink(missing_ok=True)
     return path
+
+
+def _digest_file(path: Path) -> Path:
+    """Where a checkpoint's sha256 is kept."""
+    return path.with_name(path.name + ".sha256")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _check_digest(path: Path) -> None:
+    """CheckpointError when the checkpoint's bytes differ from the digest saved beside it (a
+    flipped bit that still unpickles); checkpoints from before digests pass."""
+    recorded = _digest_file(path)
+    if recorded.is_file() and recorded.read_text().strip() != _sha256(path):
+        raise CheckpointError(f"{path}: damaged: its bytes differ from the digest saved with it")
 
 
 # The state last_checkpoint read to check a checkpoint, handed to the load_checkpoint that follows
@@ -199,6 +224,7 @@ def last_checkpoint(out_dir) -> Path | None:
     for path in candidates:
         try:
             stamp = _stamp(path)
+            _check_digest(path)
             state = safe_load(path)
             if not isinstance(state, dict):
                 raise CheckpointError(f"{path}: not a checkpoint (a {type(state).__name__})")

@@ -161,6 +161,16 @@ def test_a_truncated_checkpoint_falls_back_to_the_previous_one(tmp_path):
     assert "step-000004.pt" in text and "damaged" in text and "older checkpoint" in text
 
 
+def test_a_checkpoint_that_loads_but_differs_from_its_digest_is_skipped(tmp_path):
+    save_checkpoint(tmp_path, 2, _state(2))
+    newest = save_checkpoint(tmp_path, 4, _state(4))
+    other = _state(4)
+    other["position"]["loss_sum"] = 99.0  # silent damage: still a valid torch file
+    torch.save(other, newest)
+    with pytest.warns(CheckpointWarning, match="differ from the digest"):
+        assert last_checkpoint(tmp_path).name == "step-000002.pt"
+
+
 def test_a_truncated_only_checkpoint_starts_fresh(tmp_path):
     _truncate(save_checkpoint(tmp_path, 4, _state(4)))
     with pytest.warns(CheckpointWarning, match="starts fresh"):
