@@ -380,135 +380,54 @@ def train(
             dist.destroy_process_group()
 
 
+@dataclass
+class _Run:
+    """What one training run carries from step to step."""
+
+    spec: TrainSpec
+    d: _Dist
+    device: str
+    out_dir: Path
+    train_ds: ShardDataset
+    val_ds: ShardDataset
+    config: ModelConfig
+    per_rank: int  # this process's share of the global batch
+    spe: int  # steps per epoch
+    total: int  # steps in all
+    model: NavNet
+    net: torch.nn.Module  # the model, wrapped for DDP under torchrun
+    opt: torch.optim.Optimizer
+    gen: torch.Generator
+    aug: AugmentSpec | None
+    baseline: float
+    pos: dict  # step, epoch and the running loss, as checkpoints store them
+    history: list
+    resumed_from: str | None
+    step: int = 0
+    done_now: int = 0  # steps taken by this call (halt_after counts these)
+
+
 def _train(
     spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist
 ) -> dict:
-    """train() inside the process group."""
-    device = _device(spec, d.local_rank)
-    train_ds, val_ds = _datasets(spec, train_shards, val_shards, split)
-    _check_stats(stats, spec.head)
-    horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
-    config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
-    per_rank = local_batch(spec.batch_size, d.world)
-    spe = (
-        len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // per_rank
-    )  # steps/epoch
-    if spe == 0:
-        raise DatasetError(
-            f"{len(train_ds)} training samples over {d.world} ranks: "
-            f"fewer than batch {spec.batch_size}"
-        )
-    total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
-    epochs = math.ceil(total / spe)
-
-    torch.manual_seed(spec.seed)
-    model = NavNet(config, stats, spec.backbone_weights)  # weights errors surface here
-    baseline = _mean_baseline(model, train_ds, val_ds)
-    model = model.to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=spec.lr, weight_decay=spec.weight_decay)
-    gen = torch.Generator().manual_seed(spec.seed * 1000 + d.rank)
-    torch.manual_seed(spec.seed * 1000 + d.rank + 1)  # per-rank dropout streams
-    pos = _resume(out_dir, spec, config, model, opt, gen, device, d)
-    history = pos.pop("history")
-    resumed_from = pos.pop("from")
-    if d.rank == 0:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _write_metrics(out_dir, history)
-    net = torch.nn.parallel.DistributedDataParallel(model) if d.world > 1 else model
-    if device.startswith("cuda"):
-        torch.backends.cudnn.benchmark = True
-    aug = AugmentSpec(prob=spec.augment_prob) if spec.augment_prob > 0 else None
-
-    step, done_now = pos["step"], 0
+    """train() inside the process group: set up (or resume), run the epochs, export."""
+    run = _setup(spec, train_shards, val_shards, stats, out_dir, split, d)
     bar = tqdm(
-        total=total, initial=step, disable=not progress or d.rank != 0, desc=f"train {spec.head}"
+        total=run.total,
+        initial=run.step,
+        disable=not progress or d.rank != 0,
+        desc=f"train {spec.head}",
     )
     timing = {"wait": 0.0, "compute": 0.0, "samples": 0}
-    net.train()
-    for epoch in range(pos["epoch"], epochs):
-        sampler = DistributedSampler(
-            train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True
-        )
-        sampler.set_epoch(epoch)
-        skip = (step - epoch * spe) * per_rank
-        loader = _loader(
-            train_ds,
-            per_rank,
-            _Skip(sampler, skip),
-            0 if train_ds.in_memory else spec.num_workers,
-            spec.seed + epoch,
-            device != "cpu",
-            True,
-        )
-        t0 = time.perf_counter()
-        for batch in loader:
-            t1 = time.perf_counter()
-            loss = _loss(net, _to(batch, device), device, spec.amp, aug, gen)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            value = loss.item()
-            pos["loss_sum"] += value
-            pos["loss_steps"] += 1
-            step, done_now = step + 1, done_now + 1
-            t2 = time.perf_counter()
-            timing["wait"] += t1 - t0
-            timing["compute"] += t2 - t1
-            timing["samples"] += spec.batch_size
-            bar.update(1)
-            bar.set_postfix(
-                loss=f"{value:.4f}",
-                sps=f"{spec.batch_size / (t2 - t0):.0f}",
-                wait=f"{t1 - t0:.3f}s",
-            )
-            t0 = t2
-            if halt_after is not None and done_now >= halt_after:
-                bar.close()
-                return {"halted": True, "steps": step}
-            if step >= total:
+    run.net.train()
+    with bar:
+        for epoch in range(run.pos["epoch"], math.ceil(run.total / run.spe)):
+            if _epoch(run, epoch, bar, timing, halt_after):
+                return {"halted": True, "steps": run.step}
+            _end_epoch(run, epoch)
+            if run.step >= run.total:
                 break
-            if step % spec.checkpoint_every == 0 and step % spe != 0:
-                where = {**pos, "step": step, "epoch": epoch}
-                _save(out_dir, spec, config, net, opt, gen, device, d, where, history)
-        val = _validate(net, val_ds, spec, device, d)
-        row = {
-            "epoch": epoch + 1 if step % spe == 0 else round(step / spe, 3),
-            "step": step,
-            "train_loss": pos["loss_sum"] / max(pos["loss_steps"], 1),
-            "val_loss": val,
-            "val_loss_mean_baseline": baseline,
-            "time": time.time(),
-        }
-        history.append(row)
-        pos.update(loss_sum=0.0, loss_steps=0)
-        if d.rank == 0:
-            _write_metrics(out_dir, history)
-        where = {**pos, "step": step, "epoch": epoch + 1}
-        _save(out_dir, spec, config, net, opt, gen, device, d, where, history)
-        if step >= total:
-            break
-    bar.close()
-    busy = timing["wait"] + timing["compute"]
-    summary = {
-        "halted": False,
-        "steps": step,
-        "epochs": history[-1]["epoch"] if history else 0,
-        "train_samples": len(train_ds),
-        "val_samples": len(val_ds),
-        "final_train_loss": history[-1]["train_loss"],
-        "final_val_loss": history[-1]["val_loss"],
-        "val_loss_mean_baseline": baseline,
-        "samples_per_s": timing["samples"] / busy if busy else None,
-        "data_wait_fraction": timing["wait"] / busy if busy else None,
-        "device": device,
-        "world_size": d.world,
-        "resumed_from": resumed_from,
-        "backbone_weights": spec.backbone_weights,
-        "split": split,
-        "model_path": str(out_dir / MODEL_FILE),
-        "metrics_path": str(out_dir / TRAIN_METRICS),
-        "plot_path": str(out_dir / LOSS_PLOT),
-    }
+    summary = _summary(run, timing, split)
     if d.rank == 0:
         plot_loss_curve(out_dir / TRAIN_METRICS, out_dir / LOSS_PLOT)
         extra = {
@@ -518,8 +437,171 @@ def _train(
             "train_shards": list(map(str, train_shards)),
             "val_shards": list(map(str, val_shards)),
         }
-        export_model(out_dir / MODEL_FILE, model, stats, extra)
+        export_model(out_dir / MODEL_FILE, run.model, stats, extra)
     return summary
+
+
+def _setup(spec, train_shards, val_shards, stats, out_dir, split, d: _Dist) -> _Run:
+    """Datasets, model, optimiser and RNG streams, restored from the last checkpoint if any."""
+    device = _device(spec, d.local_rank)
+    train_ds, val_ds = _datasets(spec, train_shards, val_shards, split)
+    _check_stats(stats, spec.head)
+    horizon = train_ds.target_shape[0] if spec.head == "e2e" else ModelConfig().horizon
+    config = ModelConfig(spec.head, spec.backbone, spec.image_size, horizon)
+    per_rank = local_batch(spec.batch_size, d.world)
+    spe = len(DistributedSampler(train_ds, d.world, d.rank, drop_last=True)) // per_rank
+    if spe == 0:
+        raise DatasetError(
+            f"{len(train_ds)} training samples over {d.world} ranks: "
+            f"fewer than batch {spec.batch_size}"
+        )
+    total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
+    torch.manual_seed(spec.seed)
+    model = NavNet(config, stats, spec.backbone_weights)  # weights errors surface here
+    baseline = _mean_baseline(model, train_ds, val_ds)
+    model = model.to(device)
+    opt = torch.optim.Adam(model.parameters(), lr=spec.lr, weight_decay=spec.weight_decay)
+    gen = torch.Generator().manual_seed(spec.seed * 1000 + d.rank)
+    torch.manual_seed(spec.seed * 1000 + d.rank + 1)  # per-rank dropout streams
+    pos = _resume(out_dir, spec, config, model, opt, gen, device, d)
+    history, resumed_from = pos.pop("history"), pos.pop("from")
+    if d.rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_metrics(out_dir, history)
+    net = torch.nn.parallel.DistributedDataParallel(model) if d.world > 1 else model
+    if device.startswith("cuda"):
+        torch.backends.cudnn.benchmark = True
+    aug = AugmentSpec(prob=spec.augment_prob) if spec.augment_prob > 0 else None
+    return _Run(
+        spec,
+        d,
+        device,
+        out_dir,
+        train_ds,
+        val_ds,
+        config,
+        per_rank,
+        spe,
+        total,
+        model,
+        net,
+        opt,
+        gen,
+        aug,
+        baseline,
+        pos,
+        history,
+        resumed_from,
+        step=pos["step"],
+    )
+
+
+def _epoch(run: _Run, epoch: int, bar, timing: dict, halt_after: int | None) -> bool:
+    """The optimiser steps of one epoch (from where a resumed run stopped); True if halted."""
+    spec, d = run.spec, run.d
+    sampler = DistributedSampler(
+        run.train_ds, d.world, d.rank, shuffle=True, seed=spec.seed, drop_last=True
+    )
+    sampler.set_epoch(epoch)
+    loader = _loader(
+        run.train_ds,
+        run.per_rank,
+        _Skip(sampler, (run.step - epoch * run.spe) * run.per_rank),
+        0 if run.train_ds.in_memory else spec.num_workers,
+        spec.seed + epoch,
+        run.device != "cpu",
+        True,
+    )
+    t0 = time.perf_counter()
+    for batch in loader:
+        t1 = time.perf_counter()
+        loss = _loss(run.net, _to(batch, run.device), run.device, spec.amp, run.aug, run.gen)
+        run.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        run.opt.step()
+        value = loss.item()
+        run.pos["loss_sum"] += value
+        run.pos["loss_steps"] += 1
+        run.step, run.done_now = run.step + 1, run.done_now + 1
+        t2 = time.perf_counter()
+        timing["wait"] += t1 - t0
+        timing["compute"] += t2 - t1
+        timing["samples"] += spec.batch_size
+        bar.update(1)
+        bar.set_postfix(
+            loss=f"{value:.4f}", sps=f"{spec.batch_size / (t2 - t0):.0f}", wait=f"{t1 - t0:.3f}s"
+        )
+        t0 = t2
+        if halt_after is not None and run.done_now >= halt_after:
+            return True
+        if run.step >= run.total:
+            break
+        if run.step % spec.checkpoint_every == 0 and run.step % run.spe != 0:
+            _checkpoint(run, epoch)
+    return False
+
+
+def _checkpoint(run: _Run, epoch: int) -> None:
+    """Save where the run is (epoch: the one to resume in)."""
+    where = {**run.pos, "step": run.step, "epoch": epoch}
+    _save(
+        run.out_dir,
+        run.spec,
+        run.config,
+        run.net,
+        run.opt,
+        run.gen,
+        run.device,
+        run.d,
+        where,
+        run.history,
+    )
+
+
+def _end_epoch(run: _Run, epoch: int) -> None:
+    """Validate, log the epoch's row to metrics.jsonl and checkpoint."""
+    val = _validate(run.net, run.val_ds, run.spec, run.device, run.d)
+    whole = run.step % run.spe == 0
+    run.history.append(
+        {
+            "epoch": epoch + 1 if whole else round(run.step / run.spe, 3),
+            "step": run.step,
+            "train_loss": run.pos["loss_sum"] / max(run.pos["loss_steps"], 1),
+            "val_loss": val,
+            "val_loss_mean_baseline": run.baseline,
+            "time": time.time(),
+        }
+    )
+    run.pos.update(loss_sum=0.0, loss_steps=0)
+    if run.d.rank == 0:
+        _write_metrics(run.out_dir, run.history)
+    _checkpoint(run, epoch + 1)
+
+
+def _summary(run: _Run, timing: dict, split) -> dict:
+    """What the run did, for the manifest and the export."""
+    busy = timing["wait"] + timing["compute"]
+    last = run.history[-1]
+    return {
+        "halted": False,
+        "steps": run.step,
+        "epochs": last["epoch"],
+        "train_samples": len(run.train_ds),
+        "val_samples": len(run.val_ds),
+        "final_train_loss": last["train_loss"],
+        "final_val_loss": last["val_loss"],
+        "val_loss_mean_baseline": run.baseline,
+        "samples_per_s": timing["samples"] / busy if busy else None,
+        "data_wait_fraction": timing["wait"] / busy if busy else None,
+        "device": run.device,
+        "world_size": run.d.world,
+        "resumed_from": run.resumed_from,
+        "backbone_weights": run.spec.backbone_weights,
+        "split": split,
+        "model_path": str(run.out_dir / MODEL_FILE),
+        "metrics_path": str(run.out_dir / TRAIN_METRICS),
+        "plot_path": str(run.out_dir / LOSS_PLOT),
+    }
 
 
 def _write_metrics(out_dir: Path, history: list) -> None:

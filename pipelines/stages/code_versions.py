@@ -50,7 +50,7 @@ STAGE_CODE = {
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
     "generate": (3, "7e0295148b3e"),
-    "train": (1, "afe1e1b2fb67"),
+    "train": (1, "54a887891ea8"),
     "evaluate": (4, "78e51f20c86f"),
 }
 
