@@ -84,6 +84,41 @@ def reachability_costs(
     return out
 
 
+def refined_to(ttr, ttc) -> tuple:
+    """The TTR arrays on the TTC's finer x, y lattice when that spacing divides the TTR's by a
+    whole factor and the TTR's nodes lie on it; else unchanged.
+
+    Exact: bilinear interpolation in x, y of the refined nodes equals that of the coarse ones
+    (a bilinear patch restricted to a sub-cell is bilinear), so the kernel's lookups agree, and
+    combined_values then finds the grids aligned (one lookup per state instead of two).
+    """
+    (r, rlo, rst), (_, tlo, tst) = ttr, ttc
+    k = rst[:2] / tst[:2]
+    off = (rlo[:2] - tlo[:2]) / tst[:2]
+    if not (
+        np.allclose(k, np.round(k), atol=1e-6)
+        and np.all(np.round(k) > 1)
+        and np.allclose(off, np.round(off), atol=1e-6)
+        and np.allclose(rst[2:], tst[2:], rtol=0, atol=1e-9)
+    ):
+        return ttr
+    for axis, factor in enumerate(np.round(k).astype(int)):
+        r = _refine_axis(r, axis, factor)
+    return np.ascontiguousarray(r, np.float32), rlo, np.concatenate([tst[:2], rst[2:]])
+
+
+def _refine_axis(values: np.ndarray, axis: int, factor: int) -> np.ndarray:
+    """Linear interpolation to `factor` times the nodes along one axis (ends kept)."""
+    v = np.moveaxis(values.astype(np.float64), axis, 0)
+    t = np.arange(factor)[:, None] / factor  # (factor, 1): offsets within a coarse cell
+    lo, hi = v[:-1], v[1:]
+    inner = lo[:, None] * (1 - t.reshape((1, factor) + (1,) * (v.ndim - 1))) + hi[
+        :, None
+    ] * t.reshape((1, factor) + (1,) * (v.ndim - 1))
+    out = np.concatenate([inner.reshape((-1,) + v.shape[1:]), v[-1:]])
+    return np.moveaxis(out, 0, axis)
+
+
 def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
     """TTR + alpha (ttc_max - TTC) on the TTR grid (float32) when the grids are node-aligned.
 
@@ -187,8 +222,11 @@ class ReachabilityCost:
     _combined: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "_ttr", value_arrays(self.ttr, "ReachabilityCost.ttr"))
-        object.__setattr__(self, "_ttc", value_arrays(self.ttc, "ReachabilityCost.ttc"))
+        ttc = value_arrays(self.ttc, "ReachabilityCost.ttc")
+        object.__setattr__(self, "_ttc", ttc)
+        object.__setattr__(
+            self, "_ttr", refined_to(value_arrays(self.ttr, "ReachabilityCost.ttr"), ttc)
+        )
         for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))

@@ -49,9 +49,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
-    "generate": (3, "7e0295148b3e"),
+    "generate": (4, "5e9b842b8a91"),
     "train": (1, "54a887891ea8"),
-    "evaluate": (4, "78e51f20c86f"),
+    "evaluate": (5, "48f61a03267a"),
 }
 
 

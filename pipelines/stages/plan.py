@@ -10,9 +10,9 @@ from pipelines.store import Artifact, Store
 # Format versions, part of every key: bump a stage's when its output changes for the same config
 # (tests/test_code_versions.py fails when a stage's code changes until its version is reviewed)
 # (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
-# generate 3: scenes drawn as one mesh (bit-identical frames); evaluate 4: the same frames,
-# units of ten tasks).
-VERSIONS = {"compute-values": 4, "generate": 3, "train": 1, "evaluate": 4}
+# generate 3: scenes drawn as one mesh (bit-identical frames); generate 4, evaluate 5: one
+# combined lookup on a finer TTC lattice (costs equal to rounding, near-ties may flip).
+VERSIONS = {"compute-values": 4, "generate": 4, "train": 1, "evaluate": 5}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).

@@ -33,13 +33,27 @@ def robot_frame(world_pts, pose):
     ).astype(np.float32)
 
 
-@pytest.mark.parametrize("ttc_offset", [(0.0, 0.0), (-1.0, -0.5), (-0.95, -0.45)])
-def test_reachability_cost_matches_hand_values(ttc_offset, make_value_map):
-    # TTR on x in [0, 3], y in [0, 2]; TTC on a bigger grid, node-aligned or offset by half a cell
+@pytest.mark.parametrize(
+    "ttc_offset, ttc_res, one_lookup",
+    [
+        ((0.0, 0.0), 0.1, True),
+        ((-1.0, -0.5), 0.1, True),
+        ((-0.95, -0.45), 0.1, False),
+        ((-1.0, -0.5), 0.05, True),
+        ((-0.95, -0.45), 0.05, True),
+        ((-0.975, -0.5), 0.05, False),
+    ],
+)
+def test_reachability_cost_matches_hand_values(ttc_offset, ttc_res, one_lookup, make_value_map):
+    # TTR on x in [0, 3], y in [0, 2]; TTC on a bigger grid, node-aligned or offset by half a
+    # cell, at the TTR's spacing or half of it (the TTR is then refined onto the TTC's lattice)
     ttr = make_value_map(ttr_fn, 31, 21)
-    ttc = make_value_map(ttc_fn, 61, 41, x0=ttc_offset[0], y0=ttc_offset[1])
+    n = round(6.0 / ttc_res) + 1
+    ttc = make_value_map(
+        ttc_fn, n, round(n * 2 / 3), res=ttc_res, x0=ttc_offset[0], y0=ttc_offset[1]
+    )
     cost = ReachabilityCost(ttr, ttc)
-    assert (cost._combined.size > 0) == (ttc_offset != (-0.95, -0.45))
+    assert (cost._combined.size > 0) == one_lookup
     pose = np.array([0.7, 0.4, 4 * DPHI])
     world_a = np.array(
         [[0.93, 0.51, 0.2, 5 * DPHI], [1.37, 1.12, 0.45, 7 * DPHI], [2.04, 1.66, 0.1, 9 * DPHI]]
