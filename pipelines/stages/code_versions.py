@@ -49,7 +49,7 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
-    "generate": (4, "5e9b842b8a91"),
+    "generate": (4, "9986291dfbf1"),
     "train": (1, "54a887891ea8"),
     "evaluate": (5, "48f61a03267a"),
 }

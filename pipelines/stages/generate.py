@@ -28,7 +28,16 @@ def run(session, force: bool = False):
         values = plan.values[EXPERT_VARIANT[expert]]
         yield generate_dataset(session, expert, art, values, plan.values["dstb"], force)
     if len(plan.generate) > 1:
-        yield f"experts side by side: {compare_experts(session.config, plan.generate)}"
+        png = _comparison_path(plan.generate)
+        if force or not png.is_file():  # drawn once: a rerun of finished datasets writes nothing
+            compare_experts(session.config, plan.generate)
+        yield f"experts side by side: {png}"
+
+
+def _comparison_path(datasets: dict[str, Artifact]) -> Path:
+    """Where the picture of the experts side by side goes (named by their keys)."""
+    name = "compare-" + "-".join(a.key for a in datasets.values()) + ".png"
+    return next(iter(datasets.values())).path.parent / name
 
 
 def compare_experts(cfg: Config, datasets: dict[str, Artifact], n_tasks: int = 6) -> Path:
@@ -37,8 +46,7 @@ def compare_experts(cfg: Config, datasets: dict[str, Artifact], n_tasks: int = 6
     for expert, art in datasets.items():
         episodes = [json.loads(line) for line in (art.path / EPISODES).read_text().splitlines()]
         records[f"expert-{expert}"] = _episode_records(art, list(art.manifest()["units"]), episodes)
-    name = "compare-" + "-".join(a.key for a in datasets.values()) + ".png"
-    return plot_first_tasks(cfg, records, next(iter(datasets.values())).path.parent / name, n_tasks)
+    return plot_first_tasks(cfg, records, _comparison_path(datasets), n_tasks)
 
 
 def plot_first_tasks(cfg: Config, records: dict[str, list[dict]], png: Path, n_tasks: int) -> Path:
