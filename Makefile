@@ -29,7 +29,7 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml): under an hour on 2 cores
+	# the paper's comparison at laptop scale (configs/study.yaml): 80 min on 2 cores, measured
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study run
 
 bench: install

@@ -1,8 +1,8 @@
-# The study (`make study`): the paper's comparison at laptop scale, under an hour on 2 cores.
-# WayPtNav trained on ReachabilityCost and ReachabilityCost-NoDstb expert data, evaluated with both
-# experts on 100 tasks in two held-out buildings, and on 30 training tasks. WayPtNav-HeuristicsCost
-# and the E2E agents are left out of the hour: the heuristic expert times out on most training
-# tasks (each a full 80 s episode), about 85 min of generate on 2 cores.
+# The study (`make study`): the paper's comparison at laptop scale, 80 min on 2 cores (measured;
+# the aim is an hour). WayPtNav trained on ReachabilityCost and ReachabilityCost-NoDstb expert
+# data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
+# tasks. WayPtNav-HeuristicsCost and the E2E agents are left out: the heuristic expert's 80 s
+# timeouts make its data the longest to generate.
 # How it differs from the paper: see the README's "Study" section.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)

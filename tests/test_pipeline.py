@@ -219,7 +219,12 @@ def test_no_stage_reads_a_damaged_value_map_or_model(finished, tmp_path):
 
     shutil.rmtree(ws)
     shutil.copytree(finished[0], ws)
-    model = next((ws / "train").glob("*/model.pt"))
+    model = next(  # the model of an evaluated agent
+        m.parent / "model.pt"
+        for m in (ws / "train").glob("*/manifest.json")
+        if json.loads(m.read_text())["head"] == "wayptnav"
+        and json.loads(m.read_text())["expert"] == "reachability"
+    )
     model.write_bytes(model.read_bytes()[:-100])  # truncated
     ev = reachnav(ws, "evaluate", "--force", check=False)
     assert ev.returncode == 2 and "damaged since written: model.pt" in ev.stderr
