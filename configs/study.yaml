@@ -25,7 +25,7 @@ buildings:
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
 # steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
-# kept at 0.05 m for the cost (resampled to 0.1 m it closes doors of 0.6-0.75 m to the expert)
+# kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
 values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_lo: -0.15, v_hi: 0.75,
          phi_cells: 16, window_margin: 1.0}
 # the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples

@@ -41,6 +41,15 @@ def ttr_unit(task: dict) -> str:
     return check_unit_name(f"ttr-{task.get('goal_id') or task['task_id']}")
 
 
+def file_digest(path: Path, h=None) -> str:
+    """sha256 (hex) of a file's bytes, read in 1 MiB blocks; or fed into the running hash h."""
+    h = hashlib.sha256() if h is None else h
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 class StoreError(ReachnavError, RuntimeError):
     """An artifact that cannot be read or written as asked."""
 

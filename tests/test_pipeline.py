@@ -17,9 +17,9 @@ TINY = Path(__file__).parent / "data" / "tiny.yaml"
 STAGES = ("compute-values", "generate", "train", "evaluate")
 
 
-def reachnav(workspace, *args, check=True, **kwargs):
-    """Run the CLI in a fresh process, as a user would."""
-    cmd = [
+def cli(workspace, *args) -> list[str]:
+    """The command line of the CLI on the tiny config in a workspace."""
+    return [
         sys.executable,
         "-m",
         "reachnav_cli.main",
@@ -30,6 +30,11 @@ def reachnav(workspace, *args, check=True, **kwargs):
         "--quiet",
         *args,
     ]
+
+
+def reachnav(workspace, *args, check=True, **kwargs):
+    """Run the CLI in a fresh process, as a user would."""
+    cmd = cli(workspace, *args)
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kwargs)
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
@@ -125,20 +130,9 @@ def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
 
 def kill_when(workspace, stage, ready, sig):
     """Start a stage, send it a signal once `ready()` holds, return its exit code."""
-    cmd = [
-        sys.executable,
-        "-m",
-        "reachnav_cli.main",
-        "--config",
-        str(TINY),
-        "--workspace",
-        str(workspace),
-        "--quiet",
-        "--workers",
-        "1",
-        stage,
-    ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        cli(workspace, "--workers", "1", stage), stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
     deadline = time.monotonic() + 300
     while not ready() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)

@@ -9,7 +9,6 @@ refused) is skipped with a warning: training resumes from the one before, or sta
 
 from __future__ import annotations
 
-import hashlib
 import os
 import pickle
 import re
@@ -21,7 +20,7 @@ import numpy as np
 import torch
 
 from pipelines.errors import ReachnavError
-from pipelines.store import PARTIAL
+from pipelines.store import PARTIAL, file_digest
 
 KEEP = 3  # checkpoints kept besides the one LAST points to
 STEP_FILE = re.compile(r"step-\d{6,}\.pt")
@@ -140,7 +139,7 @@ def save_checkpoint(out_dir, step: int, state: dict) -> Path:
     path = folder / f"step-{step:06d}.pt"
     state = plain(state, "checkpoint")
     _atomic_write(path, lambda fh: torch.save(state, fh))
-    _atomic_write(_digest_file(path), lambda fh: fh.write(_sha256(path).encode() + b"\n"))
+    _atomic_write(_digest_file(path), lambda fh: fh.write(file_digest(path).encode() + b"\n"))
     _atomic_write(folder / "LAST", lambda fh: fh.write(path.name.encode() + b"\n"))
     for old in sorted(folder.glob("step-*.pt"))[:-KEEP]:
         if old != path:
@@ -154,19 +153,11 @@ def _digest_file(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _check_digest(path: Path) -> None:
     """CheckpointError when the checkpoint's bytes differ from the digest saved beside it (a
     flipped bit that still unpickles); checkpoints from before digests pass."""
     recorded = _digest_file(path)
-    if recorded.is_file() and recorded.read_text().strip() != _sha256(path):
+    if recorded.is_file() and recorded.read_text().strip() != file_digest(path):
         raise CheckpointError(f"{path}: damaged: its bytes differ from the digest saved with it")
 
 

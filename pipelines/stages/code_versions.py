@@ -50,8 +50,8 @@ STAGE_CODE = {
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
     "generate": (4, "9986291dfbf1"),
-    "train": (1, "54a887891ea8"),
-    "evaluate": (5, "48f61a03267a"),
+    "train": (1, "e63426dc2fbd"),
+    "evaluate": (5, "84c0d506e533"),
 }
 
 

@@ -55,8 +55,11 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
+    checked = set()
     for what, upstream in _inputs(cfg, plan).items():
-        common.require_intact(upstream, what, f"reachnav {upstream.stage}")
+        if upstream.key not in checked:  # an artifact several agents read is hashed once
+            common.require_intact(upstream, what, f"reachnav {upstream.stage}")
+            checked.add(upstream.key)
     hz0, train = cfg.evaluate.replan_hz, training_sample(all_tasks, cfg.evaluate.train_tasks)
     units = [
         unit

@@ -8,8 +8,7 @@ import time
 
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
-from pipelines.stages.units import file_digest
-from pipelines.store import MODEL_FILE, Artifact, StoreError
+from pipelines.store import MODEL_FILE, Artifact, StoreError, file_digest
 
 
 def run(session, force: bool = False):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pipelines.store import Artifact, remove_path
+from pipelines.store import Artifact, file_digest, remove_path
 
 UNIT_SUMMARY = "unit.json"
 
@@ -62,18 +62,7 @@ def unit_digest(folder: Path) -> str:
     h = hashlib.sha256()
     for path in sorted(p for p in folder.rglob("*") if p.is_file() and p.name != UNIT_SUMMARY):
         h.update(str(path.relative_to(folder)).encode())
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-    return h.hexdigest()
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of one file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
+        file_digest(path, h)
     return h.hexdigest()
 
 
@@ -101,10 +90,11 @@ def repair(artifact: Artifact) -> list[str]:
     """Check a finished artifact; drop its damaged units and its manifest so a rerun redoes them."""
     if not artifact.done:
         return []
-    bad = damaged(artifact, artifact.manifest())
+    manifest = artifact.manifest()
+    bad = damaged(artifact, manifest)
     if bad:
         for name in bad:
-            if name in artifact.manifest().get("units", {}):
+            if name in manifest.get("units", {}):
                 remove_path(artifact.unit_path(name))
         artifact.manifest_path.unlink()
     return bad
