@@ -29,8 +29,11 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml): 80 min on 2 cores, measured
-	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study run
+	# the paper's comparison at laptop scale (configs/study.yaml). On the 2-core machine it was
+	# measured on, the solves run best as two single-threaded workers, and the rest as one process
+	# whose kernels use both cores
+	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values
+	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 1 run
 
 bench: install
 	# the bench extra brings hj_reachability (JAX on the CPU), the second method the solver is compared with

@@ -1,8 +1,7 @@
-# The study (`make study`): the paper's comparison at laptop scale, 80 min on 2 cores (measured;
-# the aim is an hour). WayPtNav trained on ReachabilityCost and ReachabilityCost-NoDstb expert
+# The study (`make study`): the paper's comparison at laptop scale on 2 cores (the aim is an
+# hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
 # data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
-# tasks. WayPtNav-HeuristicsCost and the E2E agents are left out: the heuristic expert's 80 s
-# timeouts make its data the longest to generate.
+# tasks. The E2E agents are left out to keep within the hour.
 # How it differs from the paper: see the README's "Study" section.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
@@ -28,12 +27,18 @@ tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed:
 # kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
 values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_lo: -0.15, v_hi: 0.75,
          phi_cells: 16, window_margin: 1.0}
-# the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples
-generate: {experts: [reachability, reachability-nodstb], replan_s: 0.5, episodes_per_shard: 12}
+# the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples.
+# explore_p (an option beside the paper's method, DART-style): at half the replans the robot
+# follows a random candidate costing at most twice the best, and the sample keeps the expert's
+# own choice as its label, so the data holds the states a network's errors lead to
+# An expert episode stops after 40 s (80 in evaluation): the heuristic expert's timeouts in front
+# of narrow doors give no samples and cost the most time.
+generate: {experts: [reachability, heuristic, reachability-nodstb], replan_s: 0.5,
+           episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
 train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4}
 evaluate:
-  agents: [wayptnav-reachability, wayptnav-reachability-nodstb, expert-reachability,
-           expert-heuristic]
+  agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
+           expert-reachability, expert-heuristic]
   replan_hz: 4.0
   plot_tasks: 4
   train_tasks: 30

@@ -187,6 +187,16 @@ class GenerateConfig:
     episode_s: float = _f(80.0, 1.0, 1e4, "episode time limit (s)")
     goal_radius: float = _f(0.3, 0.01, 5.0, "success radius, geodesic (m)")
     keep_failures: bool = _f(False, doc="keep samples of unsuccessful episodes for training")
+    explore_p: float = _f(
+        0.0,
+        0.0,
+        1.0,
+        "DART-style option beside the paper's method (0): the chance per replan that the robot "
+        "follows a random near-best candidate instead of the best; the label stays the expert's",
+    )
+    explore_slack: float = _f(
+        0.2, 0.0, 10.0, "an exploring candidate costs at most (1 + this) x the best one's cost"
+    )
     episodes_per_shard: int = _f(25, 1, 100000)
     seed: int = _f(0, 0)
 
@@ -326,6 +336,11 @@ def _check_whole(cfg: Config, path: Path) -> None:
                     f"used by {seen[name]}; give entries distinct `name`s"
                 )
             seen[name] = key
+    if cfg.generate.explore_p > 0 and "e2e" in cfg.train.heads:
+        raise ConfigError(
+            f"{path}: generate.explore_p: exploring data labels waypoints only, and the e2e "
+            "head learns the executed controls; drop e2e from train.heads or set explore_p: 0"
+        )
     agents = cfg.evaluate.agents
     if not agents:
         raise ConfigError(

@@ -41,6 +41,7 @@ def test_overrides_parse_yaml_values(tmp_path):
         ("robot: 3\n", [], "robot: expected a mapping"),
         ("[1, 2]\n", [], "expected a mapping of sections"),
         ("", ["train.epochs"], "expected key=value"),
+        ("generate: {explore_p: 0.5}\n", [], "generate.explore_p: exploring data labels"),
     ],
 )
 def test_bad_configs_name_file_and_key(tmp_path, text, overrides, needle):

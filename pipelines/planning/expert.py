@@ -20,11 +20,13 @@ DEFAULT_COST_STRIDE = 4  # cost on every 4th step (0.2 s); see bench/bench_plann
 class Plan(dynamics.Plan):
     """A dynamics.Plan and what it aims at: `trajectory` (K + 1, 4), the planned world states
     (x, y, v, phi), and `cost`, the chosen candidate's cost. x_ref and gains are world-frame; a
-    stop plan is open loop (x_ref (K, 0), gains (K, 2, 0)) with waypoint None.
+    stop plan is open loop (x_ref (K, 0), gains (K, 2, 0)) with waypoint None. `label` is the
+    expert's own plan where this one explores (planning.exploration), else None.
     """
 
     trajectory: np.ndarray | None = None
     cost: float = float("nan")
+    label: Plan | None = None
 
 
 class Expert:
@@ -64,16 +66,22 @@ class Expert:
         """The feasible candidates from speed v0 (its speed bin)."""
         return self.library.at(v0)
 
-    def choose(self, state, goal_xy) -> tuple[np.ndarray | None, float]:
-        """The least-cost feasible robot-frame waypoint from state (x, y, v, phi), and its cost."""
+    def scores(self, state, goal_xy) -> tuple[np.ndarray, np.ndarray]:
+        """The feasible robot-frame waypoints from state (x, y, v, phi) (N, 3) and their costs."""
         self.cost = self.cost.for_goal(goal_xy)
         cs = self.candidates(state[2])
         if len(cs) == 0:
-            return None, float("nan")
+            return np.zeros((0, 3)), np.zeros(0)
         pose = np.array([state[0], state[1], state[3]], dtype=np.float64)
-        costs = self.cost.evaluate(cs.states, pose)
+        return self.grid.points[cs.index], self.cost.evaluate(cs.states, pose)
+
+    def choose(self, state, goal_xy) -> tuple[np.ndarray | None, float]:
+        """The least-cost feasible robot-frame waypoint from state (x, y, v, phi), and its cost."""
+        waypoints, costs = self.scores(state, goal_xy)
+        if len(costs) == 0:
+            return None, float("nan")
         best = int(np.argmin(costs))
-        return self.grid.points[cs.index[best]].copy(), float(costs[best])
+        return waypoints[best].copy(), float(costs[best])
 
     def plan(self, state, goal_xy) -> Plan:
         """Plan from (x, y, v, phi) toward goal_xy (world); a stop plan if nothing is feasible."""

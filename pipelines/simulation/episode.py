@@ -189,6 +189,8 @@ def _first_terminal(map: OccupancyMap, to_goal, goal_radius, seg_states) -> tupl
 
 
 def _waypoint(plan) -> np.ndarray | None:
+    """The waypoint a replan records: the expert's own (its `label`) where the plan explores."""
+    plan = getattr(plan, "label", None) or plan
     return None if plan.waypoint is None else np.asarray(plan.waypoint, float).reshape(3).copy()
 
 

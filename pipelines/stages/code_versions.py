@@ -49,9 +49,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "451a864f26ea"),
-    "generate": (4, "9986291dfbf1"),
+    "generate": (4, "ff2c7d7a91d2"),
     "train": (1, "e63426dc2fbd"),
-    "evaluate": (5, "84c0d506e533"),
+    "evaluate": (5, "8e69187bd669"),
 }
 
 

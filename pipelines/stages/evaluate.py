@@ -99,7 +99,7 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
         )
     wall = time.perf_counter() - start
     lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]
-    for split, d in (("held-out", doc), ("training tasks", doc.get("training_tasks"))):
+    for split, d in (("held-out", doc), ("training", doc.get("training_tasks"))):
         if d is None:
             continue
         lines.append(f"  on {d['meta']['tasks']} {split} tasks:")

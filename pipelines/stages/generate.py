@@ -234,10 +234,15 @@ def shard_unit(
 
 def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):
     """One closed-loop expert episode."""
+    from pipelines.planning.exploration import Exploring
     from pipelines.simulation.episode import run_episode
     from pipelines.simulation.tasks import Task
 
     planner = common.make_expert(cfg, expert, building, task, values_dir)
+    g = cfg.generate
+    if g.explore_p > 0:
+        rng = np.random.default_rng([seed, 1])
+        planner = Exploring(planner, g.explore_p, g.explore_slack, rng)
     return run_episode(
         planner,
         building.map,

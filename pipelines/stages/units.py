@@ -8,6 +8,7 @@ import json
 import multiprocessing
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -159,8 +160,8 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
         with cf.ProcessPoolExecutor(
             max_workers=workers,
             mp_context=ctx,
-            initializer=_exit_with_parent,
-            initargs=(os.getpid(),),
+            initializer=_init_worker,
+            initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // workers)),
         ) as pool:
             futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
             try:
@@ -180,10 +181,29 @@ def _stop(pool: cf.ProcessPoolExecutor) -> None:
         proc.terminate()
 
 
-def _exit_with_parent(parent: int) -> None:
-    """In a pool worker: leave Ctrl-C to the stage process (it stops the pool), and exit at once
-    when the stage process is gone (even after SIGKILL) instead of going on with queued units."""
+def _init_worker(parent: int, threads: int) -> None:
+    """In a pool worker: its share of the cores, Ctrl-C left to the stage process (it stops the
+    pool), and an exit at once when the stage process is gone (even after SIGKILL) instead of
+    going on with queued units."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _limit_threads(threads)
+    _exit_with_parent(parent)
+
+
+def _limit_threads(threads: int) -> None:
+    """Cap numba's, torch's (OpenMP) and the software rasteriser's threads per worker: with every
+    worker using every core, their spinning threads made two workers slower than one."""
+    import numba
+
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # torch reads it when first imported
+    os.environ["LP_NUM_THREADS"] = str(threads if threads > 1 else 0)  # 0: draw in this thread
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Exit this worker when the stage process is gone."""
 
     def watch():
         while os.getppid() == parent:
