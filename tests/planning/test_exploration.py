@@ -22,7 +22,9 @@ def wall_cost(make_value_map, distance_to_box):
         81,
         61,
     )
-    ttr = make_value_map(lambda x, y, v, phi: np.hypot(x - GOAL[0], y - GOAL[1]) / LIM.v_max, 81, 61)
+    ttr = make_value_map(
+        lambda x, y, v, phi: np.hypot(x - GOAL[0], y - GOAL[1]) / LIM.v_max, 81, 61
+    )
     return ReachabilityCost(ttr, ttc)
 
 
