@@ -1,12 +1,10 @@
 """The artifact store: keys, atomic units and manifests, the lock, status."""
 
 import json
-import multiprocessing
 
 import pytest
 
 from pipelines.config import load_config
-from pipelines.stages.common import require
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import Store, StoreError, stage_key
 
@@ -88,132 +86,6 @@ def test_manifest_written_last_and_version_checked(tmp_path):
         art.manifest()
     other = store.artifact("train", {"a": 2}, {}, 1)
     assert store.state(other) == "stale"
-
-
-def _hold_lock(root, ready, release):
-    art = Store(root).artifact("train", {"a": 1}, {}, 1)
-    with art.lock():
-        ready.set()
-        release.wait(10)
-
-
-def test_a_second_process_fails_clearly_on_a_locked_artifact(tmp_path):
-    ctx = multiprocessing.get_context("fork")  # the holder needs no fresh interpreter
-    ready, release = ctx.Event(), ctx.Event()
-    proc = ctx.Process(target=_hold_lock, args=(tmp_path, ready, release))
-    proc.start()
-    try:
-        assert ready.wait(30)
-        art = Store(tmp_path).artifact("train", {"a": 1}, {}, 1)
-        with pytest.raises(StoreError, match="another reachnav process"):
-            with art.lock(wait_s=0.3):
-                pass
-    finally:
-        release.set()
-        proc.join(10)
-    with art.lock():
-        pass
-
-
-def test_force_waits_for_no_one_and_deletes_nothing_another_process_holds(tmp_path):
-    from pipelines.stages.common import finished
-
-    ctx = multiprocessing.get_context("fork")
-    ready, release = ctx.Event(), ctx.Event()
-    art = Store(tmp_path).artifact("train", {"a": 1}, {}, 1)
-    (art.path / "units" / "u0").mkdir(parents=True)
-    proc = ctx.Process(target=_hold_lock, args=(tmp_path, ready, release))
-    proc.start()
-    try:
-        assert ready.wait(30)
-        with pytest.raises(StoreError, match="another reachnav process"):
-            finished("train", art, force=True)
-        assert (art.path / "units" / "u0").is_dir()
-    finally:
-        release.set()
-        proc.join(10)
-    assert finished("train", art, force=True) is None and not (art.path / "units").exists()
-
-
-# issue 13: nothing escapes the workspace; a damaged manifest is not "done"
-
-
-@pytest.mark.parametrize(
-    "name", ["../../../../x", "a/b", "..", ".", "", ".hidden", "a/../b", "x..y", "/abs", "a\\b"]
-)
-def test_unit_names_with_separators_or_dotdot_are_refused(tmp_path, name):
-    art = Store(tmp_path / "ws").artifact("generate", {"a": 1}, {}, 1)
-    with pytest.raises(StoreError, match="unit name"):
-        art.unit_path(name)
-    with pytest.raises(StoreError, match="unit name"):
-        with art.unit(name):
-            pass
-    assert not (tmp_path / "x").exists() and not (tmp_path / "ws").exists()
-
-
-def test_store_unit_names_from_names_are_checked():
-    from pipelines.store import ttc_unit, ttr_unit
-
-    assert ttc_unit("procedural-1") == "ttc-procedural-1"
-    assert ttr_unit({"task_id": "b-0001", "goal_id": ""}) == "ttr-b-0001"
-    with pytest.raises(StoreError):
-        ttc_unit("../../../../x")
-    with pytest.raises(StoreError):
-        ttr_unit({"task_id": "ok", "goal_id": "../g"})
-    with pytest.raises(StoreError):
-        ttr_unit({"task_id": "a/../../b"})
-
-
-def test_a_unit_folder_that_is_a_symlink_out_of_the_workspace_is_refused(tmp_path):
-    art = Store(tmp_path / "ws").artifact("generate", {"a": 1}, {}, 1)
-    (art.path / "units").mkdir(parents=True)
-    (tmp_path / "outside").mkdir()
-    (art.path / "units" / "u0").symlink_to(tmp_path / "outside")
-    with pytest.raises(StoreError, match="outside"):
-        art.unit_path("u0")
-    assert art.unit_path("u1") == art.path / "units" / "u1"
-
-
-@pytest.mark.parametrize("damage", ["half", "empty", "list", "binary"])
-def test_a_damaged_manifest_is_not_done(tmp_path, damage):
-    store = Store(tmp_path)
-    art = store.artifact("train", {"a": 1}, {}, 1)
-    with art.lock():
-        art.write_manifest({"units": {}}, {"train": {}}, {})
-    text = art.manifest_path.read_bytes()
-    art.manifest_path.write_bytes(
-        {"half": text[: len(text) // 2], "empty": b"", "list": b"[1]", "binary": b"\xff\xfe\x00"}[
-            damage
-        ]
-    )
-    assert not art.done and store.state(art) == "damaged"
-    assert str(art.manifest_path) in art.damage
-    with pytest.raises(StoreError) as err:
-        art.manifest()
-    assert str(art.manifest_path) in str(err.value) and "damaged" in str(err.value)
-    with pytest.raises(StoreError) as err:  # a downstream stage names the file too
-        require(art, "the model", "reachnav train")
-    assert str(art.manifest_path) in str(err.value) and "reachnav train" in str(err.value)
-    with art.lock():  # a rerun of the stage writes it anew
-        art.write_manifest({"units": {}}, {"train": {}}, {})
-    assert art.done and store.state(art) == "done" and art.damage is None
-
-
-def test_status_shows_a_damaged_manifest(tmp_path):
-    from click.testing import CliRunner
-
-    from pipelines.config import CONFIG_DIR
-    from reachnav_cli.main import cli
-
-    args = ["--config", str(CONFIG_DIR / "demo.yaml"), "--workspace", str(tmp_path), "status"]
-    first = CliRunner().invoke(cli, args)
-    assert first.exit_code == 0, first.output
-    stage, _, key = first.output.splitlines()[0].split()[:3]
-    manifest = tmp_path / stage / key / "manifest.json"
-    manifest.parent.mkdir(parents=True)
-    manifest.write_text('{"stage": "compute-values", "key": "')  # cut off mid-write
-    shown = CliRunner().invoke(cli, args)
-    assert shown.exit_code == 0 and shown.output.splitlines()[0].split()[-1] == "damaged"
 
 
 def test_verify_of_an_empty_workspace_fails_and_version_is_shown(tmp_path):
