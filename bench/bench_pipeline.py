@@ -1,4 +1,9 @@
-"""Throughput on a procedural building at 224 x 224: compute-values units, generate samples/s."""
+"""Whole stages on one workspace per worker count: compute-values, generate at 224 x 224, evaluate.
+
+Each stage runs as a user runs it (a fresh `reachnav` process: process start and numba cache
+loads included) with `--workers 1` (one process, its kernels on every core) and `--workers 2`
+(two single-threaded workers), so the table shows which is faster on this machine.
+"""
 
 import json
 import re
@@ -10,35 +15,35 @@ from pathlib import Path
 
 import yaml
 
-CONFIG = {
+BUILDING = {"width_m": 12, "height_m": 10, "min_room_m": 3.5, "max_room_m": 7.0}
+CONFIG = {  # the study's grids and experts on one training and one test building
     "camera": {"width": 224, "height": 224},
     "buildings": {
-        "train": [{"procedural": {"seed": 7, "width_m": 12, "height_m": 10}}],
-        "test": [{"procedural": {"seed": 8, "width_m": 8, "height_m": 6}}],
+        "train": [{"procedural": {"seed": 1, **BUILDING}}],
+        "test": [{"procedural": {"seed": 101, **BUILDING}}],
     },
-    "tasks": {"train_per_building": 16, "test_per_building": 1},
-    "generate": {"experts": ["reachability"], "episodes_per_shard": 4},
-    "evaluate": {"agents": ["expert-reachability"]},
+    "tasks": {"train_per_building": 12, "starts_per_goal": 6, "test_per_building": 6},
+    "values": {
+        "ttc_spacing": 0.05,
+        "ttc_resample": False,
+        "v_cells": 7,
+        "v_lo": -0.15,
+        "v_hi": 0.75,
+        "phi_cells": 16,
+        "window_margin": 1.0,
+    },
+    "generate": {"experts": ["reachability"], "replan_s": 0.5, "episodes_per_shard": 3},
+    "evaluate": {"agents": ["expert-reachability", "expert-heuristic"]},
 }
+STAGES = ("compute-values", "generate", "evaluate")
 
 
-def stage(ws: Path, cfg: Path, name: str) -> tuple[float, str]:
+def stage(ws: Path, cfg: Path, name: str, workers: int) -> tuple[float, str]:
     """Run one stage in a fresh process; its wall time and output."""
+    args = ["--config", str(cfg), "--workspace", str(ws), "--quiet", "--workers", str(workers)]
     start = time.perf_counter()
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "reachnav_cli.main",
-            "--config",
-            str(cfg),
-            "--workspace",
-            str(ws),
-            "--quiet",
-            "--workers",
-            "2",
-            name,
-        ],
+        [sys.executable, "-m", "reachnav_cli.main", *args, name],
         capture_output=True,
         text=True,
         check=True,
@@ -46,31 +51,32 @@ def stage(ws: Path, cfg: Path, name: str) -> tuple[float, str]:
     return time.perf_counter() - start, out
 
 
+def episodes(ws: Path) -> int:
+    """Episodes the evaluation drove (every agent, every task)."""
+    return sum(json.loads(p.read_text())["episodes"] for p in ws.glob("evaluate/*/units/*/unit.json"))
+
+
 def main() -> None:
-    """Print seconds per value unit and generated samples per second (value maps precomputed)."""
+    """Print each stage's wall time with 1 and 2 workers, samples/s and seconds per episode."""
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "bench.yaml"
         cfg.write_text(yaml.safe_dump(CONFIG))
-        ws = Path(tmp) / "ws"
-        seconds, out = stage(ws, cfg, "compute-values")
-        print(
-            f"compute-values (paper grids: 0.1 m, 9 speeds, 30 headings): {seconds:.1f} s; "
-            f"{out.strip()}"
-        )
-        seconds, out = stage(ws, cfg, "generate")
-        samples = int(re.search(r"(\d+) samples", out).group(1))
-        print(
-            f"generate at 224 x 224, 2 workers: {samples} samples in {seconds:.1f} s "
-            f"= {samples / seconds:.1f} samples/s (process start and numba cache load included)"
-        )
-        print(out.strip())
-        units = [json.loads(p.read_text()) for p in ws.glob("generate/*/units/*/unit.json")]
-        busy = sum(u["seconds"] for u in units)
-        print(
-            "generate inside the units: "
-            f"{sum(u['samples'] for u in units) / busy * 2:.1f} samples/s "
-            "on 2 workers (sum of samples / sum of unit seconds x 2: no process start)"
-        )
+        rows = {name: {} for name in STAGES}
+        for workers in (1, 2):
+            ws = Path(tmp) / f"ws{workers}"
+            for name in STAGES:
+                seconds, out = stage(ws, cfg, name, workers)
+                note = ""
+                if name == "generate":
+                    samples = int(re.search(r"(\d+) samples", out).group(1))
+                    note = f" ({samples / seconds:.1f} samples/s)"
+                if name == "evaluate":
+                    note = f" ({seconds / episodes(ws):.2f} s an episode)"
+                rows[name][workers] = f"{seconds:.1f} s{note}"
+        print("the study's grids, 1 training + 1 test building; stage wall times:")
+        print(f"{'stage':16s} {'--workers 1':34s} --workers 2")
+        for name, by in rows.items():
+            print(f"{name:16s} {by[1]:34s} {by[2]}")
 
 
 if __name__ == "__main__":

@@ -7,25 +7,27 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from pipelines.config import RobotConfig
+
 DT = 0.05  # simulation step (s)
-ROBOT_RADIUS = 0.18  # obstacles are dilated by this (m)
+ROBOT_RADIUS = RobotConfig.radius  # obstacles are dilated by this (m)
 
 
 @dataclass(frozen=True)
 class CarLimits:
     """Control and state bounds: v in [0, v_max], |w| <= w_max, |a| <= a_max."""
 
-    v_max: float = 0.6
-    w_max: float = 1.1
-    a_max: float = 0.4
+    v_max: float = RobotConfig.v_max
+    w_max: float = RobotConfig.w_max
+    a_max: float = RobotConfig.a_max
 
 
 @dataclass(frozen=True)
 class Disturbance:
     """Worst-case disturbance: |(dx, dy)| <= xy (m/s, a disc) and |dphi| <= phi (rad/s)."""
 
-    xy: float = 0.05
-    phi: float = 0.15
+    xy: float = RobotConfig.disturbance_xy
+    phi: float = RobotConfig.disturbance_phi
 
     @classmethod
     def none(cls) -> Disturbance:

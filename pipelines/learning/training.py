@@ -15,6 +15,7 @@ import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler, Sampler, Subset
 from tqdm import tqdm
 
+from pipelines.config import TrainConfig
 from pipelines.datasets import DatasetError
 from pipelines.learning.augment import AugmentSpec, augment
 from pipelines.learning.checkpoints import (
@@ -36,18 +37,19 @@ EXPORT_VERSION = 1
 
 @dataclass(frozen=True)
 class TrainSpec:
-    """Plain training arguments (defaults from docs/paper.md: batch 48, Adam lr 1e-4, wd 1e-6)."""
+    """Plain training arguments (the config's defaults: docs/paper.md's batch 48, Adam lr 1e-4,
+    weight decay 1e-6)."""
 
     head: str = "wayptnav"
-    backbone: str = "small"
+    backbone: str = TrainConfig.backbone
     image_size: int | None = None  # None: the backbone's default (small 64, resnet50 224)
-    batch_size: int = 48
-    lr: float = 1e-4
-    weight_decay: float = 1e-6
-    epochs: int = 10
+    batch_size: int = TrainConfig.batch_size
+    lr: float = TrainConfig.lr
+    weight_decay: float = TrainConfig.weight_decay
+    epochs: int = TrainConfig.epochs
     max_steps: int | None = None  # overrides epochs when given
-    seed: int = 0
-    augment_prob: float = 0.5
+    seed: int = TrainConfig.seed
+    augment_prob: float = TrainConfig.augment_prob
     num_workers: int = 0
     device: str = "auto"  # 'auto' | 'cpu' | 'cuda' | 'cuda:N'
     backbone_weights: str | None = None

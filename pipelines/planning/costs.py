@@ -12,10 +12,11 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from pipelines.config import ValuesConfig
 from pipelines.dynamics import wrap_angle
 from pipelines.interpolation import bilinear, quadrilinear
 
-VALUE_CAP = 100.0  # TTC_max, and TTR where the goal is unreachable (s)
+VALUE_CAP = ValuesConfig.cap  # TTC_max, and TTR where the goal is unreachable (s)
 GOAL_TOLERANCE_M = 1e-6
 
 

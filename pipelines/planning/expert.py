@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipelines import dynamics
+from pipelines.config import GenerateConfig
 from pipelines.dynamics import DT, CarLimits, rollout
 from pipelines.planning.lqr import tracking_gains
 from pipelines.planning.splines import CandidateSet, SplineLibrary, spline_plan
@@ -41,7 +42,7 @@ class Expert:
         cost,
         limits: CarLimits = DEFAULT_LIMITS,
         grid: WaypointGrid | None = None,
-        horizon_s: float = 6.0,
+        horizon_s: float = GenerateConfig.horizon_s,
         dt: float = DT,
         cost_stride: int = DEFAULT_COST_STRIDE,
         speed_step: float = 0.02,

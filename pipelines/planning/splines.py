@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from pipelines.config import GenerateConfig
 from pipelines.dynamics import CarLimits
 
 FEASIBILITY_TOL = 1e-6
@@ -183,7 +184,7 @@ class SplineLibrary:
         self,
         points: np.ndarray,
         limits: CarLimits = DEFAULT_LIMITS,
-        horizon_s: float = 6.0,
+        horizon_s: float = GenerateConfig.horizon_s,
         n_steps: int = 120,
         stride: int = 1,
         speed_step: float = 0.02,

@@ -7,6 +7,7 @@ import time
 import numpy as np
 from scipy import ndimage
 
+from pipelines.config import ValuesConfig
 from pipelines.dynamics import CarLimits, Disturbance
 from pipelines.reachability import kernels
 from pipelines.reachability.grid import StateGrid
@@ -232,7 +233,7 @@ def solve_ttr(
     goal_radius: float,
     limits: CarLimits = CarLimits(),
     disturbance: Disturbance = Disturbance(),
-    cap: float = 100.0,
+    cap: float = ValuesConfig.cap,
     clearance=None,
     tol: float = 0.01,
     max_iterations: int = 100,
@@ -278,7 +279,7 @@ def solve_ttc(
     free,
     limits: CarLimits = CarLimits(),
     disturbance: Disturbance = Disturbance(),
-    cap: float = 100.0,
+    cap: float = ValuesConfig.cap,
     clearance=None,
     tol: float = 0.01,
     max_iterations: int = 100,

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
+from pipelines.config import ValuesConfig
 from pipelines.interpolation import quadrilinear
 from pipelines.reachability.grid import StateGrid
 
@@ -27,7 +28,7 @@ class ValueFunction:
 
     grid: StateGrid
     values: np.ndarray
-    cap: float = 100.0
+    cap: float = ValuesConfig.cap
     stats: dict = field(default_factory=dict)
 
     def __post_init__(self):

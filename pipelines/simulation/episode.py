@@ -10,6 +10,7 @@ from typing import Protocol
 import numba
 import numpy as np
 
+from pipelines.config import GenerateConfig
 from pipelines.dynamics import DT, CarLimits, Disturbance, Plan, rollout, wrap_angle
 from pipelines.simulation.tasks import Task, validate_task
 from pipelines.world.occupancy import OccupancyMap
@@ -95,8 +96,8 @@ def run_episode(
     map: OccupancyMap,
     task: Task,
     replan_steps: int = 30,
-    max_time_s: float = 80.0,
-    goal_radius: float = 0.3,
+    max_time_s: float = GenerateConfig.episode_s,
+    goal_radius: float = GenerateConfig.goal_radius,
     dt: float = DT,
     limits: CarLimits = LIMITS,
     noise: Disturbance | None = None,

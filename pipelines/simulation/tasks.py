@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipelines.config import GenerateConfig, TasksConfig
 from pipelines.errors import ReachnavError
 from pipelines.world.occupancy import OccupancyMap
 
@@ -72,12 +73,12 @@ class TaskRules:
     min_geodesic keeps tasks from starting inside the goal_radius success disc.
     """
 
-    start_clearance: float = 0.5
-    goal_clearance: float = 0.5
-    max_geodesic: float = 6.0
-    min_geodesic: float = 1.0
-    detour_max: float = 0.5
-    goal_radius: float = 0.3
+    start_clearance: float = TasksConfig.start_clearance
+    goal_clearance: float = TasksConfig.goal_clearance
+    max_geodesic: float = TasksConfig.max_geodesic
+    min_geodesic: float = TasksConfig.min_geodesic
+    detour_max: float = TasksConfig.detour_max
+    goal_radius: float = GenerateConfig.goal_radius
     attempts_per_task: int = 20
 
     def __post_init__(self):

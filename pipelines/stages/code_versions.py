@@ -48,10 +48,10 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (4, "451a864f26ea"),
-    "generate": (4, "ff2c7d7a91d2"),
-    "train": (1, "e63426dc2fbd"),
-    "evaluate": (5, "8e69187bd669"),
+    "compute-values": (4, "acaedcf9146f"),
+    "generate": (4, "ce587c251321"),
+    "train": (1, "3b9bda5e26d7"),
+    "evaluate": (5, "09dba75ee1e0"),
 }
 
 
