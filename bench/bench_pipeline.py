@@ -53,7 +53,9 @@ def stage(ws: Path, cfg: Path, name: str, workers: int) -> tuple[float, str]:
 
 def episodes(ws: Path) -> int:
     """Episodes the evaluation drove (every agent, every task)."""
-    return sum(json.loads(p.read_text())["episodes"] for p in ws.glob("evaluate/*/units/*/unit.json"))
+    return sum(
+        json.loads(p.read_text())["episodes"] for p in ws.glob("evaluate/*/units/*/unit.json")
+    )
 
 
 def main() -> None:

@@ -1,0 +1,102 @@
+"""Where a trained WayPtNav network errs: at the expert's own states or at the states it drives to.
+
+    python bench/imitation_gap.py CONFIG WORKSPACE [TASKS]
+
+On a finished workspace (`reachnav run`), drives TASKS training and TASKS test tasks twice, once
+under the expert and once under the network (wayptnav-reachability), and at every replan compares
+the network's waypoint with the expert's choice from the same state. A network that matches the
+expert on the expert's states but not on its own has a distribution-shift problem (compounding
+errors); one that is off on both has a learning problem.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pipelines.config import load_config
+from pipelines.simulation.episode import run_episode
+from pipelines.simulation.tasks import Task
+from pipelines.stages import common
+from pipelines.stages.evaluate import load_model, make_agent, training_sample
+from pipelines.stages.plan import make_plan
+from pipelines.store import MODEL_FILE, Store
+
+
+def errors(agent, expert, state, goal, w: float) -> tuple[float, float]:
+    """Distance (m) and heading difference (rad) of the network's waypoint, given the previous
+    turn rate w, from the expert's choice."""
+    agent._w = w
+    mine = agent.predict(state, goal)
+    best, _ = expert.choose(state, goal)
+    if best is None:
+        return np.nan, np.nan
+    dtheta = (mine[2] - best[2] + np.pi) % (2 * np.pi) - np.pi
+    return float(np.hypot(*(mine[:2] - best[:2]))), abs(float(dtheta))
+
+
+def drive(cfg, building, task, driver, agent, expert, steps: int) -> tuple[str, list]:
+    """One episode under `driver`; the network's errors against the expert at every replan."""
+    found, w = [], [0.0]
+    goal = np.asarray(task["goal"], float)
+
+    def compare(step, state, plan):
+        found.append(errors(agent, expert, state, goal, w[0]))
+        w[0] = float(plan.u_ref[min(steps, len(plan.u_ref)) - 1, 1])  # what the next query sees
+        agent._w = w[0]
+
+    result = run_episode(
+        driver,
+        building.map,
+        Task.from_dict(task),
+        replan_steps=steps,
+        max_time_s=cfg.evaluate.episode_s,
+        goal_radius=cfg.generate.goal_radius,
+        limits=common.limits_of(cfg),
+        on_replan=compare,
+    )
+    return result.outcome, found
+
+
+def summary(label: str, rows: list) -> str:
+    """Median and mean position and heading errors of a set of replans."""
+    e = np.array([r for r in rows if np.isfinite(r[0])]).reshape(-1, 2)
+    return (
+        f"{label:26s} {len(e):5d} replans  waypoint off by {np.median(e[:, 0]):.2f} m median "
+        f"({e[:, 0].mean():.2f} mean), heading {np.degrees(np.median(e[:, 1])):.0f} deg median "
+        f"({np.degrees(e[:, 1].mean()):.0f} mean)"
+    )
+
+
+def main(config: str, workspace: str, n: int = 20) -> None:
+    """Print the network's errors at expert states and at its own, on training and test tasks."""
+    cfg = load_config(config)
+    plan = make_plan(cfg, Store(Path(workspace)), common.fingerprints(cfg))
+    values = plan.values["dstb"]
+    tasks = values.manifest()["tasks"]
+    model = str(plan.train[("wayptnav", "reachability")].path / MODEL_FILE)
+    load_model(model, "wayptnav")
+    buildings = {b.name: b for _, b in common.buildings_of(cfg)}
+    split = {
+        "training": training_sample(tasks, n),
+        "test": [t for t in tasks if t["split"] == "test"][:n],
+    }
+    for name, chosen in split.items():
+        at_expert, at_network, outcomes = [], [], []
+        for task in chosen:
+            building = buildings[task["building"]]
+            steps = max(1, round(1.0 / (cfg.evaluate.replan_hz * 0.05)))
+            agent = make_agent(cfg, "wayptnav-reachability", building, task, model, None, steps)
+            expert = common.make_expert(cfg, "reachability", building, task, values.path)
+            at_expert += drive(cfg, building, task, expert, agent, expert, steps)[1]
+            outcome, found = drive(cfg, building, task, agent, agent, expert, steps)
+            at_network += found
+            outcomes.append(outcome)
+        print(f"{len(chosen)} {name} tasks, network outcomes: ", end="")
+        print({o: outcomes.count(o) for o in sorted(set(outcomes))})
+        print("  " + summary("at the expert's states", at_expert))
+        print("  " + summary("at the network's states", at_network))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], *(int(a) for a in sys.argv[3:4]))
