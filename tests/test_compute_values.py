@@ -5,7 +5,8 @@ import pytest
 
 from pipelines.config import ConfigError, ValuesConfig
 from pipelines.reachability import solve_ttr
-from pipelines.stages.compute_values import _reachable, goal_groups, value_grid
+from pipelines.reachability.windows import GridSpec, state_grid
+from pipelines.stages.compute_values import _reachable, goal_groups
 from pipelines.world.occupancy import OccupancyMap
 
 
@@ -22,7 +23,7 @@ def u_corridor():
 def test_ttr_window_holds_the_way_round_and_the_task_stays_reachable(u_corridor):
     vcfg = ValuesConfig(v_cells=5, v_lo=-0.15, v_hi=0.75, phi_cells=12, window_margin=0.3)
     group = {"goal": [3.25, 0.75], "starts": [[0.75, 0.75, np.pi / 2]], "task_ids": ["u-0"]}
-    grid = value_grid(u_corridor, vcfg, group)
+    grid = state_grid(u_corridor, GridSpec.of(vcfg), group["starts"], group["goal"])
     assert grid.hi[1] >= 3.5  # a start-goal box plus margin would end at y = 1.05
     xy = np.stack(grid.xy_nodes(), axis=-1)
     vf = solve_ttr(

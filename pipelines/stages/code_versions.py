@@ -27,6 +27,7 @@ STAGE_CODE = {
         "interpolation.py",
         "dynamics.py",
         "datasets.py",
+        "samples.py",
         "stages/common.py",
         "stages/generate.py",
     ),
@@ -48,10 +49,10 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (4, "acaedcf9146f"),
-    "generate": (4, "ce587c251321"),
-    "train": (1, "3b9bda5e26d7"),
-    "evaluate": (5, "09dba75ee1e0"),
+    "compute-values": (4, "106c05d0d626"),
+    "generate": (4, "69da15768512"),
+    "train": (1, "1a9de23eea94"),
+    "evaluate": (5, "281bccd37c9b"),
 }
 
 

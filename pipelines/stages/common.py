@@ -106,6 +106,13 @@ def tracker_of(cfg: Config, cost=None):
     return waypoint_tracker(camera_of(cfg), limits_of(cfg), cfg.generate.horizon_s, cost)
 
 
+def renderer_of(cfg: Config, building):
+    """The process's renderer of a building's scene with the config's camera."""
+    from pipelines.world.camera import renderer_for
+
+    return renderer_for(building.name, building.scene, camera_of(cfg))
+
+
 def camera_of(cfg: Config) -> CameraSpec:
     """The camera from the config."""
     c = cfg.camera

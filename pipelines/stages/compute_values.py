@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import time
@@ -13,6 +12,7 @@ import numpy as np
 from pipelines.config import Config, ConfigError
 from pipelines.dynamics import CarLimits, Disturbance
 from pipelines.reachability.maps import plain_stats, read_value_map, write_value_map
+from pipelines.reachability.windows import GridSpec, obstacle_field, state_grid, subsample
 from pipelines.stages import common
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import TASKS, VALUES, Artifact, ttc_unit, ttr_unit, write_json_atomic
@@ -36,15 +36,7 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
         buildings = common.buildings_of(cfg)
         check_memory(cfg, buildings, session.workers)
         tasks = solved_tasks(cfg, variant, _tasks(cfg, art, buildings))
-        entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
-        units = [
-            Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
-            for _, b in buildings
-        ]
-        units += [
-            Unit(name, _unit_args(cfg, variant, entries[group["building"]], group))
-            for name, group in goal_groups(tasks).items()
-        ]
+        units = _units(cfg, variant, buildings, tasks)
         report = run_units(
             solve_unit,
             art,
@@ -69,10 +61,28 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
             {},
         )
     wall = time.perf_counter() - start
+    return _closing_line(art, variant, report, len(tasks), len(unreachable), wall)
+
+
+def _units(cfg: Config, variant: str, buildings, tasks: list[dict]) -> list[Unit]:
+    """A TTC unit per building, then a TTR unit per goal."""
+    entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
+    units = [
+        Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
+        for _, b in buildings
+    ]
+    return units + [
+        Unit(name, _unit_args(cfg, variant, entries[group["building"]], group))
+        for name, group in goal_groups(tasks).items()
+    ]
+
+
+def _closing_line(art: Artifact, variant: str, report, n_tasks: int, n_unreachable: int, wall):
+    """What was solved, how many tasks the maps call unreachable, and any unconverged map."""
     capped = [n for n, r in report.results.items() if not r["stats"]["converged"]]
     line = (
         report.line(f"compute-values [{variant}]", art.key)
-        + f", {len(tasks)} tasks, {len(unreachable)} of them unreachable by the value maps"
+        + f", {n_tasks} tasks, {n_unreachable} of them unreachable by the value maps"
         f" (kept in evaluation, left out of training), {wall:.1f} s: {art.path}"
     )
     if capped:  # the solver stopped at its iteration limit: say so rather than hide it
@@ -215,9 +225,8 @@ def check_memory(cfg: Config, buildings: list, workers: int, available: int | No
     """ConfigError naming the building and the size when its TTC solve (the largest value map)
     on every worker at once would not fit in the memory available, before any is allocated."""
     available = available_memory() if available is None else available
-    vcfg = dataclasses.replace(cfg.values, xy_spacing=cfg.values.ttc_spacing)
     for _, b in buildings:
-        shape = value_grid(b.map, vcfg, None).shape
+        shape = value_grid(b.map, cfg.values, None, cfg.values.ttc_spacing).shape
         need = int(np.prod(shape)) * BYTES_PER_NODE * max(1, workers)
         if need > available:
             raise ConfigError(
@@ -257,15 +266,13 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     grid = value_grid(building.map, vcfg, None if task is None else task)
     if task is None:  # solved finer, stored on the TTR lattice as the paper's code did (or not)
         factor = ttc_factor(vcfg)
-        fine = value_grid(
-            building.map, dataclasses.replace(vcfg, xy_spacing=vcfg.ttc_spacing), None
-        )
-        free, clearance = _obstacles(building.map, fine)
+        fine = value_grid(building.map, vcfg, None, vcfg.ttc_spacing)
+        free, clearance = obstacle_field(building.map, fine)
         vf = solve_ttc(fine, free, limits, dist, vcfg.cap, clearance=clearance)
         if vcfg.ttc_resample:
             vf = subsample(vf, factor, grid)
     else:
-        free, clearance = _obstacles(building.map, grid)
+        free, clearance = obstacle_field(building.map, grid)
         vf = solve_ttr(
             grid, free, task["goal"], vcfg.goal_radius, limits, dist, vcfg.cap, clearance=clearance
         )
@@ -285,12 +292,6 @@ def solve_unit(out: Path, entry, base_dir, resolution, robot, values, variant, t
     return result
 
 
-def _obstacles(occ, grid):
-    """Free (x, y) nodes of a grid and their signed distance to the dilated obstacles."""
-    xy = np.stack(grid.xy_nodes(), axis=-1)
-    return occ.is_free(xy), occ.distance_to_obstacles(xy)
-
-
 def ttc_factor(vcfg) -> int:
     """How many TTC solve cells make one stored cell; the spacings must divide evenly."""
     factor = vcfg.xy_spacing / vcfg.ttc_spacing
@@ -301,42 +302,12 @@ def ttc_factor(vcfg) -> int:
     return int(round(factor))
 
 
-def subsample(vf, factor: int, grid):
-    """A value function on every factor-th x, y node (same origin, speed and heading axes)."""
-    from pipelines.reachability import ValueFunction
-
-    nx, ny = grid.shape[:2]
-    values = np.ascontiguousarray(vf.values[::factor, ::factor][:nx, :ny])
-    return ValueFunction(grid, values, vf.cap, {**vf.stats, "solved_shape": list(vf.values.shape)})
-
-
-def value_grid(occ, vcfg, task: dict | None):
-    """The state grid: the whole building for TTC; for TTR, the box around the shortest paths
-    from every start of the goal to it, plus a margin (a reachable goal is never cut off)."""
-    from pipelines.reachability import StateGrid
-    from pipelines.simulation.tasks import path_box
-
-    x0, x1, y0, y1 = occ.extent
-    h = vcfg.xy_spacing
-    if task is not None:  # the window's nodes lie on the building's TTC lattice
-        boxes = np.array([path_box(occ, s, task["goal"]) for s in task["starts"]])
-        pts = np.array(
-            [[boxes[:, 0].min(), boxes[:, 2].min()], [boxes[:, 1].max(), boxes[:, 3].max()]]
-        )
-        m = vcfg.window_margin
-        wx0 = x0 + np.floor(max(0.0, pts[:, 0].min() - m - x0) / h) * h
-        wy0 = y0 + np.floor(max(0.0, pts[:, 1].min() - m - y0) / h) * h
-        x0, x1 = wx0, min(x1, pts[:, 0].max() + m)
-        y0, y1 = wy0, min(y1, pts[:, 1].max() + m)
-    nx, ny = int(np.floor((x1 - x0) / h + 1e-9)) + 1, int(np.floor((y1 - y0) / h + 1e-9)) + 1
-    if nx < 4 or ny < 4:
-        raise ConfigError(
-            f"{occ.name}: the value grid ({nx} x {ny}) is too small for the window; "
-            "lower values.xy_spacing"
-        )
-    lo = [x0, y0, vcfg.v_lo, -np.pi]
-    hi = [x0 + (nx - 1) * h, y0 + (ny - 1) * h, vcfg.v_hi, np.pi]
-    return StateGrid(lo, hi, (nx, ny, vcfg.v_cells, vcfg.phi_cells))
+def value_grid(occ, vcfg, task: dict | None, xy_spacing: float | None = None):
+    """The grid of a value unit: the building for TTC, the task's window for TTR."""
+    spec = GridSpec.of(vcfg, xy_spacing)
+    if task is None:
+        return state_grid(occ, spec)
+    return state_grid(occ, spec, task["starts"], task["goal"])
 
 
 def value_map_path(art: Artifact, unit: str) -> Path:

@@ -55,23 +55,8 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
     if not tasks:
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
-    checked = set()
-    for what, upstream in _inputs(cfg, plan).items():
-        if upstream.key not in checked:  # an artifact several agents read is hashed once
-            common.require_intact(upstream, what, f"reachnav {upstream.stage}")
-            checked.add(upstream.key)
-    hz0, train = cfg.evaluate.replan_hz, training_sample(all_tasks, cfg.evaluate.train_tasks)
-    units = [
-        unit
-        for hz in frequencies(cfg)
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, hz, tasks, "")
-    ]
-    units += [
-        unit
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, hz0, train, TRAIN_SUFFIX)
-    ]
+    _check_inputs(cfg, plan)
+    units = _all_units(cfg, plan, tasks, training_sample(all_tasks, cfg.evaluate.train_tasks))
     start = time.perf_counter()
     with art.lock():
         report = run_units(
@@ -98,7 +83,37 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
             _upstream(plan),
         )
     wall = time.perf_counter() - start
-    lines = [report.line("evaluate", art.key) + f", {wall:.1f} s"]
+    lines = [report.line("evaluate", art.key) + f", {wall:.1f} s", *_outcome_lines(doc)]
+    return "\n".join([*lines, f"report: {art.path / REPORT}"])
+
+
+def _check_inputs(cfg: Config, plan: Plan) -> None:
+    """Every value map and model the agents read is intact (one hash per artifact)."""
+    checked = set()
+    for what, upstream in _inputs(cfg, plan).items():
+        if upstream.key not in checked:
+            common.require_intact(upstream, what, f"reachnav {upstream.stage}")
+            checked.add(upstream.key)
+
+
+def _all_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
+    """Every agent on the test tasks at each frequency, then on the training sample at the first."""
+    units = [
+        unit
+        for hz in frequencies(cfg)
+        for agent in cfg.evaluate.agents
+        for unit in _units(cfg, plan, agent, hz, tasks, "")
+    ]
+    return units + [
+        unit
+        for agent in cfg.evaluate.agents
+        for unit in _units(cfg, plan, agent, cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
+    ]
+
+
+def _outcome_lines(doc: dict) -> list[str]:
+    """Each agent's success [interval], collisions and timeouts, held-out then training tasks."""
+    lines = []
     for split, d in (("held-out", doc), ("training", doc.get("training_tasks"))):
         if d is None:
             continue
@@ -110,8 +125,7 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
                 f" ({agg['n_success']}/{agg['n_episodes']})  collision "
                 f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %"
             )
-    lines.append(f"report: {art.path / REPORT}")
-    return "\n".join(lines)
+    return lines
 
 
 def training_sample(tasks: list[dict], n: int) -> list[dict]:
@@ -227,10 +241,9 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
     if kind == "expert":
         return common.make_expert(cfg, expert, building, task, Path(values_dir))
     from pipelines.evaluation.agents import ControlAgent, WaypointAgent
-    from pipelines.world.camera import renderer_for
 
     net = load_model(model_path, kind)
-    renderer = renderer_for(building.name, building.scene, common.camera_of(cfg))
+    renderer = common.renderer_of(cfg, building)
     if kind == "e2e":
         return ControlAgent(net, renderer, steps)
     return WaypointAgent(net, renderer, steps, common.tracker_of(cfg))

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.config import Config, ConfigError
-from pipelines.dynamics import to_robot_frame
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
@@ -88,6 +87,41 @@ def generate_dataset(
 ) -> str:
     """Roll one expert out over the training tasks into shards, then write the manifest."""
     cfg: Config = session.config
+    tasks = _training_tasks(cfg, expert, values)
+    inputs = {"values": values, "tasks": tasks_art}
+    skip = common.finished(f"generate [{expert}]", art, force, inputs)
+    if skip:
+        return skip
+    for upstream in dict.fromkeys([values, tasks_art]):
+        common.require_intact(upstream, "the value maps", "reachnav compute-values")
+    start = time.perf_counter()
+    with art.lock():
+        units = shard_units(cfg, expert, tasks, values)
+        report = run_units(
+            shard_unit,
+            art,
+            units,
+            workers=session.workers,
+            scheduler=session.scheduler,
+            progress=session.progress,
+            desc=f"generate [{expert}]",
+        )
+        body = _manifest_body(cfg, art, expert, units, report.results)
+        art.write_manifest(body, cfg.to_dict(), inputs)
+    wall = time.perf_counter() - start
+    line = report.line(f"generate [{expert}]", art.key)
+    rate = f"{body['samples']} samples ({body['samples'] / max(wall, 1e-9):.1f}/s)"
+    lines = [f"{line}, {rate}, {wall:.1f} s: {art.path}"]
+    lines += [
+        f"  {b}: {s['success']}/{s['episodes']} success, {s['collision']} collisions, "
+        f"{s['timeout']} timeouts"
+        for b, s in body["outcomes"].items()
+    ]
+    return "\n".join(lines)
+
+
+def _training_tasks(cfg: Config, expert: str, values: Artifact) -> list[dict]:
+    """The training tasks the value maps call reachable; clear errors when there are none."""
     if not cfg.buildings.train:
         raise ConfigError(
             f"{cfg.source}: buildings.train is empty: generate drives the experts "
@@ -105,56 +139,25 @@ def generate_dataset(
             f"{values.path}: every training task is unreachable by the value maps; "
             "see unreachable_tasks in its manifest"
         )
-    inputs = {"values": values, "tasks": tasks_art}
-    skip = common.finished(f"generate [{expert}]", art, force, inputs)
-    if skip:
-        return skip
-    for upstream in dict.fromkeys([values, tasks_art]):
-        common.require_intact(upstream, "the value maps", how)
-    start = time.perf_counter()
-    with art.lock():
-        units = shard_units(cfg, expert, tasks, values)
-        report = run_units(
-            shard_unit,
-            art,
-            units,
-            workers=session.workers,
-            scheduler=session.scheduler,
-            progress=session.progress,
-            desc=f"generate [{expert}]",
-        )
-        shards = [_shard_entry(art, u.name, report.results[u.name]) for u in units]
-        episodes = [e for u in units for e in report.results[u.name]["episodes"]]
-        _write_episodes(art.path / EPISODES, episodes)
-        pictures = _pictures(art, cfg, units, episodes)
-        summary = outcome_summary(episodes)
-        art.write_manifest(
-            {
-                "expert": expert,
-                "features": _features(cfg),
-                "shards": shards,
-                "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
-                "normalization": _merge([report.results[u.name]["stats"] for u in units]),
-                "samples": sum(s["samples"] for s in shards),
-                "episodes": len(episodes),
-                "outcomes": summary,
-                "pictures": pictures,
-            },
-            cfg.to_dict(),
-            inputs,
-        )
-    wall = time.perf_counter() - start
-    samples = sum(s["samples"] for s in shards)
-    lines = [
-        report.line(f"generate [{expert}]", art.key)
-        + f", {samples} samples ({samples / max(wall, 1e-9):.1f}/s), {wall:.1f} s: {art.path}"
-    ]
-    lines += [
-        f"  {b}: {s['success']}/{s['episodes']} success, {s['collision']} collisions, "
-        f"{s['timeout']} timeouts"
-        for b, s in summary.items()
-    ]
-    return "\n".join(lines)
+    return tasks
+
+
+def _manifest_body(cfg: Config, art: Artifact, expert: str, units, results: dict) -> dict:
+    """The dataset's manifest from its finished shards; writes episodes.jsonl and the pictures."""
+    shards = [_shard_entry(art, u.name, results[u.name]) for u in units]
+    episodes = [e for u in units for e in results[u.name]["episodes"]]
+    _write_episodes(art.path / EPISODES, episodes)
+    return {
+        "expert": expert,
+        "features": _features(cfg),
+        "shards": shards,
+        "units": {u.name: {"digest": results[u.name]["digest"]} for u in units},
+        "normalization": _merge([results[u.name]["stats"] for u in units]),
+        "samples": sum(s["samples"] for s in shards),
+        "episodes": len(episodes),
+        "outcomes": outcome_summary(episodes),
+        "pictures": _pictures(art, cfg, units, episodes),
+    }
 
 
 def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -> list[Unit]:
@@ -192,8 +195,10 @@ def shard_unit(
 ) -> dict:
     """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
     from pipelines.datasets import normalization_stats, write_shard
+    from pipelines.samples import episode_samples
 
     cfg = Config.from_dict(config)
+    k = replan_steps(cfg.generate.replan_s)
     rows, episodes, trajectories = [], [], {}
     for offset, task in enumerate(tasks):
         episode_id = first_episode + offset
@@ -201,7 +206,7 @@ def shard_unit(
             entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
         )
         result = run_expert_episode(cfg, expert, building, task, Path(values_dir), seed + offset)
-        samples = episode_samples(cfg, building, result, episode_id)
+        samples = episode_samples(result, common.renderer_of(cfg, building), k, episode_id)
         keep = result.outcome == "success" or cfg.generate.keep_failures
         if keep:
             rows.append(samples)
@@ -255,49 +260,6 @@ def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_di
     )
 
 
-def episode_samples(cfg: Config, building, result, episode_id: int) -> dict:
-    """One sample per replan: image, speeds, goal and waypoint in the robot frame, controls."""
-    from pipelines.world.camera import renderer_for
-
-    spec = common.camera_of(cfg)
-    renderer = renderer_for(building.name, building.scene, spec)
-    k = replan_steps(cfg.generate.replan_s)
-    replans = result.replans
-    states = np.array([r["state"] for r in replans], dtype=np.float64).reshape(-1, 4)
-    prev_w = [0.0] + [
-        float(r["controls"][-1, 1]) if len(r["controls"]) else 0.0 for r in replans[:-1]
-    ]
-    goal = np.asarray(result.task.goal, float)
-    return {
-        "image": np.stack([renderer.render(s[0], s[1], s[3]) for s in states]).astype(np.uint8)
-        if len(states)
-        else np.zeros((0, spec.height, spec.width, 3), np.uint8),
-        "speed": np.column_stack([states[:, 2], prev_w]).astype(np.float32),
-        "goal": to_robot_frame(states, goal).astype(np.float32),
-        "waypoint": np.array([_waypoint(r) for r in replans], np.float32).reshape(-1, 3),
-        "controls": np.stack([_pad(r["controls"], k) for r in replans]).astype(np.float32)
-        if replans
-        else np.zeros((0, k, 2), np.float32),
-        "state": states.astype(np.float32),
-        "episode": np.full(len(replans), episode_id, np.int64),
-        "step": np.array([r["step"] for r in replans], np.int32),
-    }
-
-
-def _waypoint(replan: dict) -> np.ndarray:
-    """The waypoint the expert chose at a replan (zeros when it chose to stop)."""
-    w = replan["waypoint"]
-    return np.zeros(3) if w is None else np.asarray(w, float)
-
-
-def _pad(controls: np.ndarray, k: int) -> np.ndarray:
-    """Controls over exactly k steps: a replan cut short by the episode end repeats its last row."""
-    controls = np.asarray(controls, float).reshape(-1, 2)
-    if len(controls) == 0:
-        return np.zeros((k, 2))
-    return np.concatenate([controls, np.repeat(controls[-1:], k - len(controls), 0)])[:k]
-
-
 def _summary(task: dict, result) -> dict:
     """The episodes.jsonl fields of one episode."""
     return {
@@ -347,19 +309,10 @@ def _merge(parts: list) -> dict | None:
 
 
 def _features(cfg: Config) -> dict:
-    """Feature names, dtypes, per-sample shapes and units."""
-    k = replan_steps(cfg.generate.replan_s)
-    h, w = cfg.camera.height, cfg.camera.width
-    return {
-        "image": {"dtype": "uint8", "shape": [h, w, 3], "units": "RGB"},
-        "speed": {"dtype": "float32", "shape": [2], "units": "v m/s, w rad/s"},
-        "goal": {"dtype": "float32", "shape": [2], "units": "m, robot frame"},
-        "waypoint": {"dtype": "float32", "shape": [3], "units": "m, m, rad, robot frame"},
-        "controls": {"dtype": "float32", "shape": [k, 2], "units": "v m/s, w rad/s per 0.05 s"},
-        "state": {"dtype": "float32", "shape": [4], "units": "x m, y m, v m/s, phi rad"},
-        "episode": {"dtype": "int64", "shape": [], "units": "index"},
-        "step": {"dtype": "int32", "shape": [], "units": "simulation step"},
-    }
+    """The dataset schema at this config's image size and control horizon."""
+    from pipelines.samples import feature_table
+
+    return feature_table(cfg.camera.height, cfg.camera.width, replan_steps(cfg.generate.replan_s))
 
 
 def _write_episodes(path: Path, episodes: list[dict]) -> None:

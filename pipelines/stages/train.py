@@ -29,19 +29,9 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
     if skip:
         return skip
     manifest = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
-    shards = [str(data.path / s["path"]) for s in manifest["shards"] if s["samples"] > 0]
-    if not shards:
-        raise StoreError(
-            f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
-            "see its episodes.jsonl"
-        )
+    shards = _shards(data, expert, manifest)
     split = _split(cfg, manifest, shards)
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if cfg.train.batch_size % world:
-        raise ConfigError(
-            f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
-            f"batch: it must divide evenly among the {world} torchrun processes"
-        )
+    _check_world(cfg)
     start = time.perf_counter()
     leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
     with art.lock() if leader else contextlib.nullcontext():
@@ -76,6 +66,27 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
         f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
         f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}"
     )
+
+
+def _shards(data: Artifact, expert: str, manifest: dict) -> list[str]:
+    """The dataset's shard paths that hold samples; an error naming it when none does."""
+    shards = [str(data.path / s["path"]) for s in manifest["shards"] if s["samples"] > 0]
+    if not shards:
+        raise StoreError(
+            f"{data.path}: the {expert} dataset has no samples (every episode failed?); "
+            "see its episodes.jsonl"
+        )
+    return shards
+
+
+def _check_world(cfg: Config) -> None:
+    """The global batch divides evenly among the torchrun processes."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if cfg.train.batch_size % world:
+        raise ConfigError(
+            f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
+            f"batch: it must divide evenly among the {world} torchrun processes"
+        )
 
 
 def _spec(cfg: Config, head: str, workers: int):

@@ -146,14 +146,13 @@ def test_a_narrow_door_stays_open_with_the_ttc_at_its_solve_spacing():
     # a 0.65 m door (0.29 m for the robot's centre), jambs between 0.1 m nodes: TTC resampled
     # to 0.1 m, as the paper's code did, smears each jamb by a cell and the expert waits in front
     # until the timeout (measured); kept at its 0.05 m solve spacing the expert passes
-    import dataclasses
 
     from pipelines.config import ValuesConfig
     from pipelines.dynamics import Disturbance
     from pipelines.reachability import solve_ttc, solve_ttr
+    from pipelines.reachability.windows import GridSpec, obstacle_field, state_grid
     from pipelines.simulation.episode import run_episode
     from pipelines.simulation.tasks import Task
-    from pipelines.stages.compute_values import _obstacles, value_grid
 
     occ = np.zeros((60, 80), bool)  # 4 x 3 m at 0.05 m
     occ[[0, -1], :] = occ[:, [0, -1]] = True
@@ -169,13 +168,13 @@ def test_a_narrow_door_stays_open_with_the_ttc_at_its_solve_spacing():
         window_margin=1.0,
     )
     dist = Disturbance(0.05, 0.15)
-    fine = value_grid(omap, dataclasses.replace(vcfg, xy_spacing=0.05), None)
-    free, clear = _obstacles(omap, fine)
+    fine = state_grid(omap, GridSpec.of(vcfg, 0.05))
+    free, clear = obstacle_field(omap, fine)
     ttc = solve_ttc(fine, free, LIM, dist, 100.0, clearance=clear)
     task = Task("door-0", "door", (1.975, 0.6, np.pi / 2), (1.975, 2.4))
     group = {"goal": list(task.goal), "starts": [list(task.start)], "task_ids": [task.task_id]}
-    grid = value_grid(omap, vcfg, group)
-    free, clear = _obstacles(omap, grid)
+    grid = state_grid(omap, GridSpec.of(vcfg), group["starts"], group["goal"])
+    free, clear = obstacle_field(omap, grid)
     ttr = solve_ttr(grid, free, task.goal, 0.1, LIM, dist, 100.0, clearance=clear)
     expert = Expert(ReachabilityCost(ttr, ttc), limits=LIM)
     result = run_episode(expert, omap, task, replan_steps=10, max_time_s=40.0)
