@@ -1,5 +1,5 @@
-# The study (`make study`): the paper's comparison at laptop scale on 2 cores (the aim is an
-# hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
+# The study (`make study`): the paper's comparison at laptop scale, 48 min on 2 cores (measured;
+# the aim is an hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
 # data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
 # tasks. The E2E agents are left out to keep within the hour.
 # How it differs from the paper: see the README's "Study" section.
