@@ -41,6 +41,7 @@ FLIPS = [
     ("generate.episode_s=25", "generate"),
     ("generate.seed=3", "generate"),
     ("generate.keep_failures=false", "generate"),
+    ("generate.explore_slack=0.5", "generate"),
     ("camera.fov_deg=80", "generate"),
     ("train.epochs=2", "train"),
     ("train.lr=0.001", "train"),
@@ -69,3 +70,21 @@ def test_a_setting_changes_the_keys_of_its_stage_and_after_only(tmp_path, overri
 def test_an_expert_only_evaluation_follows_the_expert_settings(tmp_path, override):
     only = ["evaluate.agents=[expert-reachability]", "train.heads=[]"]
     assert keys(tmp_path, *only)["evaluate"] != keys(tmp_path, *only, override)["evaluate"]
+
+
+def test_an_expert_only_evaluation_depends_on_no_model(tmp_path):
+    only = "evaluate.agents=[expert-reachability]"
+    assert keys(tmp_path, only)["evaluate"] == keys(tmp_path, only, "train.epochs=2")["evaluate"]
+    cfg = load_config(TINY, [only])
+    plan = make_plan(cfg, Store(tmp_path), fingerprints(cfg))
+    from pipelines.stages.plan import evaluate_upstream
+
+    assert sorted(evaluate_upstream(cfg, plan.values, plan.train)) == ["values:dstb"]
+
+
+def test_exploration_changes_the_data_and_everything_after(tmp_path):
+    heads = ["train.heads=[wayptnav]", "evaluate.agents=[wayptnav-reachability]"]
+    base, flipped = keys(tmp_path, *heads), keys(tmp_path, *heads, "generate.explore_p=0.3")
+    assert flipped["compute-values"] == base["compute-values"]
+    for stage in ("generate", "train", "evaluate"):
+        assert set(flipped[stage]).isdisjoint(base[stage]), stage

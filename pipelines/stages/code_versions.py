@@ -52,7 +52,7 @@ REVIEWED = {
     "compute-values": (4, "106c05d0d626"),
     "generate": (4, "69da15768512"),
     "train": (1, "1a9de23eea94"),
-    "evaluate": (5, "281bccd37c9b"),
+    "evaluate": (5, "e8835a6c8fba"),
 }
 
 

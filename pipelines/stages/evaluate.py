@@ -10,7 +10,7 @@ from pathlib import Path
 from pipelines.config import Config, ConfigError
 from pipelines.dynamics import DT
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, Plan
+from pipelines.stages.plan import EXPERT_VARIANT, Plan, evaluate_upstream
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_json_atomic
 
@@ -27,7 +27,7 @@ def run(session, force: bool = False, replot: bool = False):
     if replot:
         yield redraw(session.config, art)
         return
-    skip = common.finished("evaluate", art, force, _upstream(plan))
+    skip = common.finished("evaluate", art, force, _upstream(session.config, plan))
     if skip:
         yield f"{skip}\nreport: {art.path / REPORT}"
         return
@@ -80,7 +80,7 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
                 "units": {u.name: {"digest": report.results[u.name]["digest"]} for u in units},
             },
             cfg.to_dict(),
-            _upstream(plan),
+            _upstream(cfg, plan),
         )
     wall = time.perf_counter() - start
     lines = [report.line("evaluate", art.key) + f", {wall:.1f} s", *_outcome_lines(doc)]
@@ -139,11 +139,9 @@ def training_sample(tasks: list[dict], n: int) -> list[dict]:
     return [q[i] for i in range(rounds) for q in queues if i < len(q)][:n]
 
 
-def _upstream(plan: Plan) -> dict:
+def _upstream(cfg: Config, plan: Plan) -> dict:
     """The artifacts evaluation reads."""
-    out = {f"model:{h}-{e}": a for (h, e), a in plan.train.items()}
-    out.update({f"values:{v}": a for v, a in plan.values.items()})
-    return out
+    return evaluate_upstream(cfg, plan.values, plan.train)
 
 
 def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):

@@ -58,6 +58,19 @@ def trained_models(cfg: Config) -> list[tuple[str, str]]:
     return out
 
 
+def evaluate_upstream(cfg: Config, values: dict, train: dict) -> dict:
+    """What evaluation reads: the models its network agents drive, the test tasks' value maps and
+    those of its experts (an evaluation of the experts alone needs no model)."""
+    out = {}
+    for agent in cfg.evaluate.agents:
+        head, _, expert = agent.partition("-")
+        if head in ("wayptnav", "e2e"):
+            out[f"model:{head}-{expert}"] = train[(head, expert)]
+    variants = {"dstb"} | {EXPERT_VARIANT[e] for e in evaluated_experts(cfg)}
+    out.update({f"values:{v}": values[v] for v in sorted(variants)})
+    return out
+
+
 def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
     """What the value maps depend on."""
     robot = cfg.section("robot")
@@ -104,8 +117,7 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
         train[(head, expert)] = store.artifact(
             "train", semantic, {"generate": generate[expert].key}, VERSIONS["train"]
         )
-    upstream = {f"model:{h}-{e}": a.key for (h, e), a in train.items()}
-    upstream.update({f"values:{v}": a.key for v, a in values.items()})
+    upstream = {k: a.key for k, a in evaluate_upstream(cfg, values, train).items()}
     planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
     semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera"), "planner": planner}
     evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
