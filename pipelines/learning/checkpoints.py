@@ -186,6 +186,28 @@ def last_checkpoint(out_dir) -> Path | None:
     if not pointer.is_file():
         return None
     _CHECKED.clear()
+    name, candidates = _candidates(folder, pointer)
+    for path in candidates:
+        state = _sound_state(path)
+        if state is None:
+            continue
+        if path.name != name:
+            warnings.warn(
+                f"{folder}: resuming from the older checkpoint {path.name}",
+                CheckpointWarning,
+                stacklevel=2,
+            )
+        _CHECKED[str(path)] = state
+        return path
+    warnings.warn(
+        f"{folder}: no readable checkpoint; training starts fresh", CheckpointWarning, stacklevel=2
+    )
+    return None
+
+
+def _candidates(folder: Path, pointer: Path) -> tuple[str, list[Path]]:
+    """The name LAST holds and the checkpoints to try, newest first: LAST's, then older ones
+    (every one when LAST is unreadable)."""
     steps = sorted(
         (p for p in folder.glob("step-*.pt") if STEP_FILE.fullmatch(p.name)),
         key=_step_of,
@@ -199,43 +221,33 @@ def last_checkpoint(out_dir) -> Path | None:
         why = "" if STEP_FILE.fullmatch(name) else f"holds {name[:80]!r}, not a checkpoint name"
     if why:
         warnings.warn(
-            f"{pointer}: {why}; trying the newest checkpoint file", CheckpointWarning, stacklevel=2
+            f"{pointer}: {why}; trying the newest checkpoint file", CheckpointWarning, stacklevel=3
         )
-        candidates = steps
-    else:
-        target = folder / name
-        if not target.is_file():
-            warnings.warn(
-                f"{pointer} points to {name}, which does not exist; trying older checkpoints",
-                CheckpointWarning,
-                stacklevel=2,
-            )
-        candidates = [target] if target.is_file() else []
-        candidates += [p for p in steps if _step_of(p) < _step_of(target)]
-    for path in candidates:
-        try:
-            stamp = _stamp(path)
-            _check_digest(path)
-            state = safe_load(path)
-            if not isinstance(state, dict):
-                raise CheckpointError(f"{path}: not a checkpoint (a {type(state).__name__})")
-        except (CheckpointError, OSError) as err:
-            warnings.warn(
-                f"skipping checkpoint {path.name}: {err}", CheckpointWarning, stacklevel=2
-            )
-            continue
-        if path.name != name:
-            warnings.warn(
-                f"{folder}: resuming from the older checkpoint {path.name}",
-                CheckpointWarning,
-                stacklevel=2,
-            )
-        _CHECKED[str(path)] = (*stamp, state)
-        return path
-    warnings.warn(
-        f"{folder}: no readable checkpoint; training starts fresh", CheckpointWarning, stacklevel=2
-    )
-    return None
+        return name, steps
+    target = folder / name
+    if not target.is_file():
+        warnings.warn(
+            f"{pointer} points to {name}, which does not exist; trying older checkpoints",
+            CheckpointWarning,
+            stacklevel=3,
+        )
+    candidates = [target] if target.is_file() else []
+    return name, candidates + [p for p in steps if _step_of(p) < _step_of(target)]
+
+
+def _sound_state(path: Path) -> tuple | None:
+    """(file stamp..., state) of a checkpoint that matches its digest and loads safely; None,
+    with a warning saying why, for any other."""
+    try:
+        stamp = _stamp(path)
+        _check_digest(path)
+        state = safe_load(path)
+        if not isinstance(state, dict):
+            raise CheckpointError(f"{path}: not a checkpoint (a {type(state).__name__})")
+    except (CheckpointError, OSError) as err:
+        warnings.warn(f"skipping checkpoint {path.name}: {err}", CheckpointWarning, stacklevel=3)
+        return None
+    return (*stamp, state)
 
 
 def load_checkpoint(path) -> dict:

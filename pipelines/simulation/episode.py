@@ -117,12 +117,11 @@ def run_episode(
     goal = np.asarray(task.goal, float)
     max_steps = round(max_time_s / dt)
     rng = np.random.default_rng(seed)
+    to_goal = goal_metric(map, goal)
     state = task.start_state()
     states, controls, replans = [state[None]], [], []
-    step, outcome = 0, None
-    to_goal = goal_metric(map, goal)
-    if to_goal(state[None, :2])[0] <= goal_radius:
-        outcome = "success"
+    step = 0
+    outcome = "success" if to_goal(state[None, :2])[0] <= goal_radius else None
     while outcome is None and step < max_steps:
         plan = planner.plan(state.copy(), goal.copy())
         if on_replan is not None:
@@ -141,18 +140,16 @@ def run_episode(
         )
         states.append(seg[1 : keep + 1])
         controls.append(applied[:keep])
-        step += keep
-        state = seg[keep]
+        step, state = step + keep, seg[keep]
+    return _result(map, task, outcome or "timeout", step * dt, states, controls, replans)
+
+
+def _result(map, task, outcome, time_s, states, controls, replans) -> EpisodeResult:
+    """The episode's record from its pieces, with its minimum distance to obstacles."""
     states = np.concatenate(states)
-    return EpisodeResult(
-        task,
-        outcome or "timeout",
-        step * dt,
-        states,
-        np.concatenate(controls) if controls else np.zeros((0, 2)),
-        float(map.distance_to_obstacles(states[:, :2]).min()),
-        replans,
-    )
+    controls = np.concatenate(controls) if controls else np.zeros((0, 2))
+    clearance = float(map.distance_to_obstacles(states[:, :2]).min())
+    return EpisodeResult(task, outcome, time_s, states, controls, clearance, replans)
 
 
 def goal_distance(map: OccupancyMap, goal: np.ndarray, xy: np.ndarray) -> np.ndarray:
