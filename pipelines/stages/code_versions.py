@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "106c05d0d626"),
-    "generate": (4, "69da15768512"),
-    "train": (1, "1a9de23eea94"),
-    "evaluate": (5, "e8835a6c8fba"),
+    "generate": (4, "19249de16934"),
+    "train": (1, "4cdc54b42864"),
+    "evaluate": (5, "dd39b2c05266"),
 }
 
 
