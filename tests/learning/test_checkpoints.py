@@ -1,7 +1,9 @@
 """Issue 13: exports and checkpoints load with weights_only (no code runs), damage falls back."""
 
+import contextlib
 import os
 import pickle
+import re
 import warnings
 from pathlib import Path
 
@@ -22,6 +24,14 @@ from pipelines.learning.models import ModelConfig, NavNet
 from pipelines.learning.training import export_model, load_exported
 
 torch.set_num_threads(1)
+
+
+@contextlib.contextmanager
+def _warns(pattern: str):
+    """Expect CheckpointWarnings, one of them matching pattern (the others are expected too)."""
+    with pytest.warns(CheckpointWarning) as caught:
+        yield
+    assert any(re.search(pattern, str(w.message)) for w in caught), [str(w.message) for w in caught]
 
 
 class Evil:
@@ -74,7 +84,7 @@ def test_the_checkpoint_loader_refuses_a_file_that_would_run_code(tmp_path, how)
     with pytest.raises(CheckpointError, match="refused to load this checkpoint"):
         load_checkpoint(path)
     (folder / "LAST").write_text("step-000005.pt\n")
-    with pytest.warns(CheckpointWarning, match="refused"):
+    with _warns("refused"):
         assert last_checkpoint(tmp_path / "run") is None  # nothing safe to resume from: fresh
     assert not marker.exists()
 
@@ -167,23 +177,23 @@ def test_a_checkpoint_that_loads_but_differs_from_its_digest_is_skipped(tmp_path
     other = _state(4)
     other["position"]["loss_sum"] = 99.0  # silent damage: still a valid torch file
     torch.save(other, newest)
-    with pytest.warns(CheckpointWarning, match="differ from the digest"):
+    with _warns("differ from the digest"):
         assert last_checkpoint(tmp_path).name == "step-000002.pt"
 
 
 def test_a_truncated_only_checkpoint_starts_fresh(tmp_path):
     _truncate(save_checkpoint(tmp_path, 4, _state(4)))
-    with pytest.warns(CheckpointWarning, match="starts fresh"):
+    with _warns("starts fresh"):
         assert last_checkpoint(tmp_path) is None
 
 
 def test_a_last_pointer_out_of_the_folder_or_to_nothing_is_not_followed(tmp_path):
     save_checkpoint(tmp_path, 2, _state(2))
     (tmp_path / "checkpoints" / "LAST").write_text("../../elsewhere.pt\n")
-    with pytest.warns(CheckpointWarning, match="not a checkpoint name"):
+    with _warns("not a checkpoint name"):
         assert last_checkpoint(tmp_path).name == "step-000002.pt"
     (tmp_path / "checkpoints" / "LAST").write_text("step-000009.pt\n")
-    with pytest.warns(CheckpointWarning, match="does not exist"):
+    with _warns("does not exist"):
         assert last_checkpoint(tmp_path).name == "step-000002.pt"
 
 
@@ -208,7 +218,7 @@ def test_training_resumes_from_the_checkpoint_before_a_truncated_one(shards, tmp
     )  # 12 steps/epoch
     assert halted["halted"] and last_checkpoint(tmp_path).name == "step-000012.pt"
     _truncate(tmp_path / "checkpoints" / "step-000012.pt")
-    with pytest.warns(CheckpointWarning, match="step-000012.pt"):
+    with _warns("step-000012.pt"):
         resumed = train(spec, paths, paths, stats, tmp_path, progress=False)
     assert resumed["steps"] == 14 and resumed["resumed_from"].endswith("step-000009.pt")
     assert load_exported(tmp_path / "model.pt").exported["summary"]["steps"] == 14
