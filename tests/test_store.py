@@ -60,6 +60,33 @@ def test_units_commit_by_rename_and_resume(tmp_path):
     assert (art.unit_path("u1") / "value.txt").read_text() == "1"
 
 
+PROBE = """
+import os
+import numba
+
+def report_threads(path, value):
+    return {"numba": numba.get_num_threads(), "omp": os.environ["OMP_NUM_THREADS"]}
+"""
+
+
+def test_pool_workers_share_the_cores_out(tmp_path, monkeypatch):
+    import importlib
+    import os
+    import sys
+
+    (tmp_path / "threads_probe.py").write_text(PROBE)
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])  # spawned workers get it too
+    probe = importlib.import_module("threads_probe")
+    art = Store(tmp_path / "ws").artifact("generate", {"a": 1}, {}, 1)
+    units = [Unit(f"u{i}", {"value": i}) for i in range(2)]
+    with art.lock():
+        report = run_units(probe.report_threads, art, units, workers=2, progress=False)
+    share = max(1, (os.cpu_count() or 1) // 2)
+    for u in units:
+        assert report.results[u.name]["numba"] == share
+        assert report.results[u.name]["omp"] == str(share)
+
+
 def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):
     art = Store(tmp_path).artifact("generate", {"a": 1}, {}, 1)
     (art.path / "units" / "u0.partial").mkdir(parents=True)
