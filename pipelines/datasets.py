@@ -6,6 +6,7 @@ import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
@@ -320,12 +321,22 @@ def _moments(arr: np.ndarray) -> dict:
 
 def _image_moments(block: np.ndarray) -> dict:
     """Exact integer per-channel pixel count, sum and sum of squares."""
-    px = np.asarray(block).reshape(-1, 3).astype(np.int64)
-    return {
-        "count": int(px.shape[0]),
-        "sum": px.sum(0).tolist(),
-        "sumsq": (px * px).sum(0).tolist(),
-    }
+    px = np.ascontiguousarray(block, np.uint8).reshape(-1, 3)
+    total, squares = _pixel_sums(px)
+    return {"count": int(px.shape[0]), "sum": total.tolist(), "sumsq": squares.tolist()}
+
+
+@numba.njit(cache=True)
+def _pixel_sums(px):
+    """Per-channel sums and sums of squares of (N, 3) uint8 pixels, as int64."""
+    total = np.zeros(3, np.int64)
+    squares = np.zeros(3, np.int64)
+    for i in range(px.shape[0]):
+        for c in range(3):
+            v = np.int64(px[i, c])
+            total[c] += v
+            squares[c] += v * v
+    return total, squares
 
 
 def _add(a: dict, b: dict) -> dict:

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (4, "106c05d0d626"),
-    "generate": (4, "19249de16934"),
-    "train": (1, "4cdc54b42864"),
-    "evaluate": (5, "dd39b2c05266"),
+    "generate": (4, "3c5cbc6502c8"),
+    "train": (1, "07d5e7d8a113"),
+    "evaluate": (5, "5f01dcd32dbd"),
 }
 
 

@@ -89,14 +89,30 @@ def limits_of(cfg: Config) -> CarLimits:
 
 def make_expert(cfg: Config, expert: str, building, task: dict, values_dir: Path):
     """The MPC expert of the given kind for one task, on a compute-values artifact's value maps."""
-    from pipelines.planning.costs import HeuristicCost, ReachabilityCost
-    from pipelines.reachability.maps import read_value_map
+    from pipelines.planning.costs import HeuristicCost
 
     if expert == "heuristic":
         return tracker_of(cfg, HeuristicCost(building.map, task["goal"]))
-    ttr = read_value_map(values_dir / UNITS / ttr_unit(task) / VALUES)
-    ttc = read_value_map(values_dir / UNITS / ttc_unit(building.name) / VALUES)
-    return tracker_of(cfg, ReachabilityCost(ttr, ttc, alpha=cfg.generate.alpha))  # the maps' caps
+    maps = [values_dir / UNITS / u / VALUES for u in (ttr_unit(task), ttc_unit(building.name))]
+    return tracker_of(cfg, _reachability_cost(*map(_stamped, maps), cfg.generate.alpha))
+
+
+def _stamped(path: Path) -> tuple[str, int]:
+    """A value map's path and the time its metadata was written (a rewritten map is a new key;
+    a missing one is left to the reader's error)."""
+    meta = path / "zarr.json"
+    return str(path), meta.stat().st_mtime_ns if meta.is_file() else 0
+
+
+@functools.lru_cache(maxsize=2)
+def _reachability_cost(ttr: tuple, ttc: tuple, alpha: float):
+    """The cost of one goal's value maps, (path, stamp) each, with their own caps; built once for
+    the tasks that share the goal (refining the TTR onto the TTC lattice is most of the set-up)."""
+    from pipelines.planning.costs import ReachabilityCost
+    from pipelines.reachability.maps import read_value_map
+
+    (ttr_path, _), (ttc_path, _) = ttr, ttc
+    return ReachabilityCost(read_value_map(Path(ttr_path)), read_value_map(Path(ttc_path)), alpha)
 
 
 def tracker_of(cfg: Config, cost=None):
