@@ -1,7 +1,7 @@
 # The study (`make study`): the paper's comparison at laptop scale, 48 min on 2 cores (measured;
 # the aim is an hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
 # data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
-# tasks. The E2E agents are left out to keep within the hour.
+# tasks. No E2E agents: exploring data labels waypoints only (see the README).
 # How it differs from the paper: see the README's "Study" section.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
