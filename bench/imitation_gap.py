@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from pipelines.config import load_config
-from pipelines.simulation.episode import run_episode
-from pipelines.simulation.tasks import Task
+from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.evaluate import load_model, make_agent, training_sample
+from pipelines.stages.evaluate import drive, load_model, make_agent, training_sample
 from pipelines.stages.plan import make_plan
 from pipelines.store import MODEL_FILE, Store
 
@@ -35,7 +34,7 @@ def errors(agent, expert, state, goal, w: float) -> tuple[float, float]:
     return float(np.hypot(*(mine[:2] - best[:2]))), abs(float(dtheta))
 
 
-def drive(cfg, building, task, driver, agent, expert, steps: int) -> tuple[str, list]:
+def compared(cfg, building, task, driver, agent, expert, steps: int) -> tuple[str, list]:
     """One episode under `driver`; the network's errors against the expert at every replan."""
     found, w = [], [0.0]
     goal = np.asarray(task["goal"], float)
@@ -45,17 +44,7 @@ def drive(cfg, building, task, driver, agent, expert, steps: int) -> tuple[str, 
         w[0] = float(plan.u_ref[min(steps, len(plan.u_ref)) - 1, 1])  # what the next query sees
         agent._w = w[0]
 
-    result = run_episode(
-        driver,
-        building.map,
-        Task.from_dict(task),
-        replan_steps=steps,
-        max_time_s=cfg.evaluate.episode_s,
-        goal_radius=cfg.generate.goal_radius,
-        limits=common.limits_of(cfg),
-        on_replan=compare,
-    )
-    return result.outcome, found
+    return drive(cfg, driver, building, task, steps, on_replan=compare).outcome, found
 
 
 def summary(label: str, rows: list) -> str:
@@ -85,11 +74,11 @@ def main(config: str, workspace: str, n: int = 20) -> None:
         at_expert, at_network, outcomes = [], [], []
         for task in chosen:
             building = buildings[task["building"]]
-            steps = max(1, round(1.0 / (cfg.evaluate.replan_hz * 0.05)))
+            steps = replan_steps(1.0 / cfg.evaluate.replan_hz)
             agent = make_agent(cfg, "wayptnav-reachability", building, task, model, None, steps)
             expert = common.make_expert(cfg, "reachability", building, task, values.path)
-            at_expert += drive(cfg, building, task, expert, agent, expert, steps)[1]
-            outcome, found = drive(cfg, building, task, agent, agent, expert, steps)
+            at_expert += compared(cfg, building, task, expert, agent, expert, steps)[1]
+            outcome, found = compared(cfg, building, task, agent, agent, expert, steps)
             at_network += found
             outcomes.append(outcome)
         print(f"{len(chosen)} {name} tasks, network outcomes: ", end="")

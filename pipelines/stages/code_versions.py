@@ -52,7 +52,7 @@ REVIEWED = {
     "compute-values": (4, "106c05d0d626"),
     "generate": (4, "3c5cbc6502c8"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (5, "5f01dcd32dbd"),
+    "evaluate": (5, "c291abfe6b3f"),
 }
 
 

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from pipelines.config import Config, ConfigError
-from pipelines.dynamics import DT
+from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT, Plan, evaluate_upstream
 from pipelines.stages.units import Unit, run_units
@@ -203,27 +203,15 @@ def evaluate_unit(
     out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir
 ) -> dict:
     """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
-    from pipelines.simulation.episode import run_episode
-    from pipelines.simulation.tasks import Task
-
     cfg = Config.from_dict(config)
-    steps = max(1, int(round(1.0 / (hz * DT))))
+    steps = replan_steps(1.0 / hz)
     episodes = []
     for task in tasks:
         building = common.load_building(
             entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
         )
         planner = make_agent(cfg, agent, building, task, model, values_dir, steps)
-        result = run_episode(
-            planner,
-            building.map,
-            Task.from_dict(task),
-            replan_steps=steps,
-            max_time_s=cfg.evaluate.episode_s,
-            goal_radius=cfg.generate.goal_radius,
-            limits=common.limits_of(cfg),
-        )
-        episodes.append(result.to_dict())
+        episodes.append(drive(cfg, planner, building, task, steps).to_dict())
     (out / EPISODES_FILE).write_text(json.dumps(episodes))
     return {
         "agent": agent,
@@ -231,6 +219,23 @@ def evaluate_unit(
         "episodes": len(episodes),
         "success": sum(e["outcome"] == "success" for e in episodes),
     }
+
+
+def drive(cfg: Config, planner, building, task: dict, steps: int, on_replan=None):
+    """One evaluation episode of a task under a planner, replanning every `steps` steps."""
+    from pipelines.simulation.episode import run_episode
+    from pipelines.simulation.tasks import Task
+
+    return run_episode(
+        planner,
+        building.map,
+        Task.from_dict(task),
+        replan_steps=steps,
+        max_time_s=cfg.evaluate.episode_s,
+        goal_radius=cfg.generate.goal_radius,
+        limits=common.limits_of(cfg),
+        on_replan=on_replan,
+    )
 
 
 def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values_dir, steps: int):

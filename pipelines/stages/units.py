@@ -191,8 +191,8 @@ def _init_worker(parent: int, threads: int) -> None:
 
 
 def _limit_threads(threads: int) -> None:
-    """Cap numba's, torch's (OpenMP) and the software rasteriser's threads per worker: with every
-    worker using every core, their spinning threads made two workers slower than one."""
+    """Cap numba's, torch's (OpenMP) and the software rasteriser's threads per worker, so that
+    N workers together run no more threads than there are cores."""
     import numba
 
     os.environ["OMP_NUM_THREADS"] = str(threads)  # torch reads it when first imported

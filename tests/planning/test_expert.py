@@ -6,6 +6,9 @@ import skfmm
 
 from pipelines.dynamics import DT, CarLimits, rollout
 from pipelines.planning import Expert, HeuristicCost, ReachabilityCost, WaypointGrid
+from pipelines.planning.exploration import Exploring
+from pipelines.simulation.episode import run_episode
+from pipelines.simulation.tasks import Task
 from pipelines.world.occupancy import OccupancyMap
 
 GOAL = np.array([7.0, 3.0])
@@ -179,3 +182,45 @@ def test_a_narrow_door_stays_open_with_the_ttc_at_its_solve_spacing():
     expert = Expert(ReachabilityCost(ttr, ttc), limits=LIM)
     result = run_episode(expert, omap, task, replan_steps=10, max_time_s=40.0)
     assert result.outcome == "success"
+
+
+# DART-style exploration: the robot follows near-best candidates, the label stays the expert's
+
+
+def test_an_exploring_plan_is_labelled_with_the_experts_own_choice(wall_cost):
+    expert = Expert(wall_cost)
+    state = np.array([1.0, 3.0, 0.3, 0.0])
+    best = expert.plan(state, GOAL)
+    plan = Exploring(expert, 1.0, 1.0, np.random.default_rng(0)).plan(state, GOAL)
+    assert plan.label is not None and np.array_equal(plan.label.waypoint, best.waypoint)
+    assert not np.array_equal(plan.waypoint, best.waypoint)
+    assert plan.cost <= 2.0 * best.cost  # within the slack of the best: (1 + 1.0) x
+
+
+def test_without_exploration_the_expert_plans_alone(wall_cost):
+    expert = Expert(wall_cost)
+    state = np.array([1.0, 3.0, 0.3, 0.0])
+    plan = Exploring(expert, 0.0, 1.0, np.random.default_rng(0)).plan(state, GOAL)
+    assert plan.label is None
+    assert np.array_equal(plan.waypoint, expert.plan(state, GOAL).waypoint)
+
+
+def test_an_exploring_episode_records_the_labels_and_still_reaches_the_goal(wall_cost):
+    occupied = np.zeros((60, 80), bool)
+    occupied[20:40, 24:26] = True  # the wall of the TTC map
+    occupancy = OccupancyMap(occupied, 0.1, (0.0, 0.0), robot_radius=0.0, name="room")
+    task = Task("t", "room", (1.0, 3.0, 0.0), tuple(GOAL))
+    explorer = Exploring(Expert(wall_cost), 0.5, 1.0, np.random.default_rng(1))
+    seen = []
+    result = run_episode(
+        explorer,
+        occupancy,
+        task,
+        replan_steps=10,
+        on_replan=lambda step, state, plan: seen.append(plan),
+    )
+    assert result.outcome == "success"
+    recorded = [r["waypoint"] for r in result.replans]
+    assert all(np.allclose(w, (p.label or p).waypoint) for w, p in zip(recorded, seen, strict=True))
+    explored = [p for p in seen if p.label is not None]
+    assert explored and any(not np.allclose(p.waypoint, p.label.waypoint) for p in explored)
