@@ -2,13 +2,19 @@
 
 Each node's value is tau + V(foot of a short characteristic) (tau moves the foot at most one cell
 per axis), with the foot interpolated over the free corners of its cell only (obstacle nodes never
-enter a stencil), bang-bang controls (the heading disturbance only takes turn authority away, so
-the net turn rate is at most w_max - d_phi), and the xy disturbance along the value gradient (the
-extremum over the disc to first order). Obstacles enter through a sub-cell clearance field along
-the step: TTR drops steps that leave free space, TTC takes their hit time and, for steps that
-cannot brake before the wall, ghost values that reach zero at the sub-cell wall. Each candidate is
-solved for the node's own value (its weight in the interpolation), which makes slow states
-converge in one pass.
+enter a stencil) and bang-bang controls (the heading disturbance only takes turn authority away,
+so the net turn rate is at most w_max - d_phi).
+
+The xy disturbance moves each control's foot by r = tau d_xy its own worst way: toward the
+nearest wall in the wall checks (clearance is 1-Lipschitz, so that takes r off the clearance),
+away from the goal (its disc shrinks by r), and along the steepest rise (TTR) or fall (TTC) of
+the interpolated value, exact for its linear part, with the neighbour cell's slope where the
+disc crosses a cell edge. TTC's slopes see walls through ghost values that reach zero at the
+sub-cell wall, so a state next to a wall is pushed into it; TTR's wall band (nodes whose own
+step is blocked, at the cap) is left out of its neighbours' interpolation, where it would spread
+a band thinner than a cell over the whole cell. Each candidate is solved for the node's own
+value (its weight in the interpolation and in the slopes), which makes slow states converge in
+one pass and lets a robot at rest be pushed.
 
 TTR also offers lattice steps that land exactly on v and phi nodes (straight on, exact arcs of one
 phi slice, one v node up or down while turning one slice): only x, y are interpolated along
@@ -20,8 +26,8 @@ import numba
 import numpy as np
 
 # par layout (float64 array)
-V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, REACH = range(11)
-N_PAR = 11
+V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, REACH, DOWN = range(12)
+N_PAR = 12
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
 # fraction, then per net heading rate (3): slab column and fraction, then the taus of the lattice
 # steps (inf where there is none): long straight, arc, speed up or slow down while turning
@@ -80,51 +86,6 @@ def clearance_at(clear, lo, step, px, py):
     return min(c, box)
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
-def _difference(c, p, m, has_c, has_p, has_m, h):
-    """Central difference when both neighbours are usable, else one-sided; 0 if neither works."""
-    if has_p and has_m:
-        return (p - m) / (2.0 * h)
-    if has_p and has_c:
-        return (p - c) / h
-    if has_m and has_c:
-        return (c - m) / h
-    return 0.0
-
-
-@numba.njit(cache=True, error_model=ERRORS)
-def _value_gradient_xy(values, free, ix, iy, iv, ip, step, unknown):
-    """xy gradient of V at a node from free neighbours whose value is below `unknown`."""
-    nx, ny = free.shape
-    c = values[ix, iy, iv, ip]
-    xp, xm, yp, ym = min(ix + 1, nx - 1), max(ix - 1, 0), min(iy + 1, ny - 1), max(iy - 1, 0)
-    vxp, vxm, vyp, vym = (
-        values[xp, iy, iv, ip],
-        values[xm, iy, iv, ip],
-        values[ix, yp, iv, ip],
-        values[ix, ym, iv, ip],
-    )
-    gx = _difference(
-        c,
-        vxp,
-        vxm,
-        c < unknown,
-        ix + 1 < nx and free[xp, iy] and vxp < unknown,
-        ix > 0 and free[xm, iy] and vxm < unknown,
-        step[0],
-    )
-    gy = _difference(
-        c,
-        vyp,
-        vym,
-        c < unknown,
-        iy + 1 < ny and free[ix, yp] and vyp < unknown,
-        iy > 0 and free[ix, ym] and vym < unknown,
-        step[1],
-    )
-    return gx, gy
-
-
 @numba.njit(cache=True, error_model=ERRORS)
 def _clearance_gradient(clear, ix, iy, step):
     """Central-difference gradient of the clearance field at a node."""
@@ -152,110 +113,260 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
     return t if 0.0 <= t <= 1.0 else -1.0
 
 
-@numba.njit(cache=True, error_model=ERRORS)
-def _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap, ttc):
-    """Unit xy direction of the worst disturbance: up the value gradient (TTR), down it (TTC).
-
-    TTR ignores unreached (cap) neighbours and, without a gradient, opposes the motion; TTC
-    without a gradient pushes toward the nearest obstacle.
-    """
-    gx, gy = _value_gradient_xy(values, free, ix, iy, iv, ip, step, np.inf if ttc else cap)
-    if ttc:
-        gx, gy = -gx, -gy
-    g = _norm(gx, gy)
-    if g <= 1e-9:
-        if ttc:
-            gx, gy = _clearance_gradient(clear, ix, iy, step)
-            gx, gy = -gx, -gy
-        else:
-            gx, gy = -heads[ip, H_COS], -heads[ip, H_SIN]
-        g = _norm(gx, gy)
-    if g <= 1e-9:
-        return 0.0, 0.0
-    return gx / g, gy / g
-
-
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
-def _ghost_source(free, jx, jy, cx, cy):
-    """Cell corner (dx, dy) standing in for obstacle corner (cx, cy): an edge neighbour if free."""
-    if free[jx + 1 - cx, jy + cy]:
-        return 1 - cx, cy
-    if free[jx + cx, jy + 1 - cy]:
-        return cx, 1 - cy
+def _ghost_source(free, jx, jy, cx, cy, tx, ty):
+    """Cell corner (dx, dy) standing in for obstacle corner (cx, cy): a free edge neighbour, the
+    one nearer the foot (tx, ty) first, so a foot on a cell edge reads that edge's corners only."""
+    x_first = abs(tx - cx) >= abs(ty - cy)
+    for i in range(2):
+        if (i == 0) == x_first:
+            if free[jx + 1 - cx, jy + cy]:
+                return 1 - cx, cy
+        elif free[jx + cx, jy + 1 - cy]:
+            return cx, 1 - cy
     return 1 - cx, 1 - cy
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
-    """Bilinear weights on the foot cell's free corners (dx + 2 dy); False if none is free.
+def _corner_weights(free, clear, jx, jy, tx, ty, ghosts, weights):
+    """Bilinear weights on the foot cell's free corners (dx + 2 dy) and their slopes in tx, ty
+    (weights[4 + c], weights[8 + c]); False if no corner is free.
 
-    Obstacle corners are dropped (weights renormalised over free ones), except for a TTC step
-    that cannot brake before the wall: there an obstacle corner takes the ghost value
+    Obstacle corners are dropped (weights renormalised over free ones), except with `ghosts` (a
+    TTC step that cannot keep off the wall): there an obstacle corner takes the ghost value
     V_free * c_obstacle / c_free, linear through zero at the sub-cell wall.
     """
-    total = 0.0
+    total, total_x, total_y = 0.0, 0.0, 0.0
     for c in range(4):
         cx, cy = c % 2, c // 2
-        w = (tx if cx else 1.0 - tx) * (ty if cy else 1.0 - ty)
-        weights[c] = w if free[jx + cx, jy + cy] else 0.0
+        wx, wy = (tx if cx else 1.0 - tx), (ty if cy else 1.0 - ty)
+        on = free[jx + cx, jy + cy]
+        weights[c] = wx * wy if on else 0.0
+        weights[4 + c] = (2 * cx - 1) * wy if on else 0.0
+        weights[8 + c] = (2 * cy - 1) * wx if on else 0.0
         total += weights[c]
+        total_x += weights[4 + c]
+        total_y += weights[8 + c]
     if total < 1e-9:
         return False
-    if not doomed:
+    if not ghosts:
         for c in range(4):
-            weights[c] /= total
+            w = weights[c] / total
+            weights[4 + c] = (weights[4 + c] - w * total_x) / total
+            weights[8 + c] = (weights[8 + c] - w * total_y) / total
+            weights[c] = w
         return True
     for c in range(4):
         cx, cy = c % 2, c // 2
         if free[jx + cx, jy + cy]:
             continue
-        w = (tx if cx else 1.0 - tx) * (ty if cy else 1.0 - ty)
-        sx, sy = _ghost_source(free, jx, jy, cx, cy)
+        wx, wy = (tx if cx else 1.0 - tx), (ty if cy else 1.0 - ty)
+        sx, sy = _ghost_source(free, jx, jy, cx, cy, tx, ty)
         c_free = max(clear[jx + sx, jy + sy], 1e-6)
         ratio = max(min(clear[jx + cx, jy + cy], 0.0) / c_free, -3.0)
-        weights[sx + 2 * sy] += w * ratio
+        s = sx + 2 * sy
+        weights[s] += wx * wy * ratio
+        weights[4 + s] += (2 * cx - 1) * wy * ratio
+        weights[8 + s] += (2 * cy - 1) * wx * ratio
     return True
 
 
-@numba.njit(cache=True, error_model=ERRORS)
-def _fill_slab(values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights):
-    """xy interpolation at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1.
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _side(j, t, rho, n):
+    """The neighbour cell along an axis that a disc of radius rho (cells) around fraction t of
+    cell j crosses into: -1 below, +1 above, 0 neither.
 
-    The node itself is always a corner of the foot's cell; its own term is left out of the slab and
-    its xy weight returned (so the update can solve for itself), or -1 when no corner is free.
+    A disc that only touches the edge does not count: straight steps along an axis end exactly
+    there (tau (v + d_xy) is one cell), and rounding must not pick a side.
+    """
+    rho -= 1e-9
+    return -1 if t < rho and j >= 1 else (1 if t > 1.0 - rho and j + 2 < n else 0)
+
+
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _slope(values, w, jx, jy, kv, jp):
+    """Slope of the interpolation with weights' slopes w[0:4] over cell (jx, jy)'s corners."""
+    return (
+        w[0] * values[jx, jy, kv, jp]
+        + w[1] * values[jx + 1, jy, kv, jp]
+        + w[2] * values[jx, jy + 1, kv, jp]
+        + w[3] * values[jx + 1, jy + 1, kv, jp]
+    )
+
+
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _in_band(values, band, weights, jx, jy, kv, jp, cap):
+    """True if a free corner of the foot cell in slab entry kv, jp is a blocked node at the cap."""
+    for c in range(4):
+        a, b = jx + c % 2, jy + c // 2
+        if weights[c] > 0.0 and values[a, b, kv, jp] >= cap and band[a, b, kv, jp]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, e):
+    """TTR's slab entry e without its blocked corners at the cap (renormalised), and its slopes;
+    returns the node's own weight in it (own: its corner, -1 if none), 0 if it is dropped.
+
+    A node whose own short step leaves free space (heading into a wall) is often at the cap in a
+    band thinner than a cell; interpolating that cap across the cell would spread the band
+    (the wall is already in each step's own check). With no corner left, the entry is the cap.
+    """
+    total, sx_total, sy_total, val, sx, sy = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for c in range(4):
+        a, b = jx + c % 2, jy + c // 2
+        v = values[a, b, kv, jp]
+        if weights[c] > 0.0 and not (band[a, b, kv, jp] and v >= cap):
+            total += weights[c]
+            sx_total += weights[4 + c]
+            sy_total += weights[8 + c]
+            val += weights[c] * v
+            sx += weights[4 + c] * v
+            sy += weights[8 + c] * v
+    if total <= 1e-12:
+        slab[e], slab[9 + e], slab[18 + e], slab[27 + e], slab[36 + e] = cap, 0.0, 0.0, 0.0, 0.0
+        slab[45], slab[46], slab[47], slab[48] = 0.0, 0.0, 0.0, 0.0
+        return 0.0
+    val /= total
+    gx, gy = (sx - val * sx_total) / (total * step[0]), (sy - val * sy_total) / (total * step[1])
+    slab[e], slab[9 + e], slab[18 + e], slab[27 + e], slab[36 + e] = val, gx, gx, gy, gy
+    a, b = jx + own % 2, jy + own // 2
+    if own < 0 or (band[a, b, kv, jp] and values[a, b, kv, jp] >= cap):
+        slab[45], slab[46], slab[47], slab[48] = 0.0, 0.0, 0.0, 0.0
+        return 0.0
+    w = weights[own] / total
+    ox = (weights[4 + own] - w * sx_total) / (total * step[0])
+    oy = (weights[8 + own] - w * sy_total) / (total * step[1])
+    slab[45], slab[46], slab[47], slab[48] = ox, ox, oy, oy
+    return w
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _fill_slab(
+    values,
+    band,
+    free,
+    clear,
+    lo,
+    step,
+    ix,
+    iy,
+    px,
+    py,
+    r,
+    bv,
+    iv,
+    ip,
+    doomed,
+    ttc,
+    cap,
+    slab,
+    weights,
+):
+    """xy interpolation at the foot for v nodes bv..bv+2, phi cells ip-1..ip+1, and its slopes
+    (m^-1) for motion toward +x, -x, +y, -y (slab[9 * (1 + d)], d = 0..3).
+
+    The slopes are the foot cell's, except toward a neighbour cell that the disturbance disc of
+    radius r reaches: there the neighbour's at their shared edge (the interpolant bends at cell
+    edges; the worst case may lie on either side, and a foot on an edge has both). The node
+    itself is always a corner of the foot's cell; its own term is left out of the value (so the
+    update can solve for itself, its weight returned), not out of the slopes; -1 when no corner
+    is free.
     """
     nx, ny, _, nphi = values.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
     if not _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
         return -1.0
-    w00, w10, w01, w11 = weights[0], weights[1], weights[2], weights[3]
+    # the neighbour cells' weights (12:24 along x, 24:36 along y), where the disc reaches them
+    side_x, side_y = _side(jx, tx, r / step[0], nx), _side(jy, ty, r / step[1], ny)
+    if side_x != 0 and not _corner_weights(
+        free, clear, jx + side_x, jy, 0.5 - 0.5 * side_x, ty, doomed, weights[12:]
+    ):
+        side_x = 0
+    if side_y != 0 and not _corner_weights(
+        free, clear, jx, jy + side_y, tx, 0.5 - 0.5 * side_y, doomed, weights[24:]
+    ):
+        side_y = 0
+    dx, dy = ix - jx, iy - jy
+    own = dx + 2 * dy if 0 <= dx <= 1 and 0 <= dy <= 1 else -1
+    w_self = weights[own] if own >= 0 else 0.0
+    own_done = False  # the node's own slopes already set (by _reached_entry)
+    w0, w1, w2, w3 = weights[0], weights[1], weights[2], weights[3]
+    gx0, gx1, gx2, gx3 = weights[4], weights[5], weights[6], weights[7]
+    gy0, gy1, gy2, gy3 = weights[8], weights[9], weights[10], weights[11]
+    hx, hy = 1.0 / step[0], 1.0 / step[1]
     for k in range(3):
         kv = bv + k
         for m in range(3):
             jp = ip - 1 + m
             jp = jp + nphi if jp < 0 else (jp - nphi if jp >= nphi else jp)
-            slab[k * 3 + m] = (
-                w00 * values[jx, jy, kv, jp]
-                + w10 * values[jx + 1, jy, kv, jp]
-                + w01 * values[jx, jy + 1, kv, jp]
-                + w11 * values[jx + 1, jy + 1, kv, jp]
-            )
-    dx, dy = ix - jx, iy - jy
-    w_self = weights[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
+            e = k * 3 + m
+            v00, v10 = values[jx, jy, kv, jp], values[jx + 1, jy, kv, jp]
+            v01, v11 = values[jx, jy + 1, kv, jp], values[jx + 1, jy + 1, kv, jp]
+            if (
+                not ttc
+                and max(max(v00, v10), max(v01, v11)) >= cap
+                and _in_band(values, band, weights, jx, jy, kv, jp, cap)
+            ):
+                f = _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, e)
+                if kv == iv and jp == ip:
+                    w_self, own_done = f, True
+                continue
+            slab[e] = w0 * v00 + w1 * v10 + w2 * v01 + w3 * v11
+            if r <= 0.0:
+                continue
+            sx = (gx0 * v00 + gx1 * v10 + gx2 * v01 + gx3 * v11) * hx
+            sy = (gy0 * v00 + gy1 * v10 + gy2 * v01 + gy3 * v11) * hy
+            slab[9 + e], slab[18 + e], slab[27 + e], slab[36 + e] = sx, sx, sy, sy
+            if side_x != 0:
+                out = _slope(values, weights[16:20], jx + side_x, jy, kv, jp) / step[0]
+                slab[(9 if side_x > 0 else 18) + e] = out
+            if side_y != 0:
+                out = _slope(values, weights[32:36], jx, jy + side_y, kv, jp) / step[1]
+                slab[(27 if side_y > 0 else 36) + e] = out
+    if not own_done:
+        _own_slopes(dx, dy, side_x, side_y, step, weights, slab)
     slab[(iv - bv) * 3 + 1] -= w_self * values[ix, iy, iv, ip]
     return w_self
 
 
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _corner_slope(w, dx, dy):
+    """Slope weight w[dx + 2 dy] of corner (dx, dy) of a cell; 0 if the corner is not in it."""
+    return w[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
+
+
 @numba.njit(cache=True, error_model=ERRORS)
-def _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, a_max):
-    """True if the speed toward the nearest wall cannot be braked within the foot's clearance."""
+def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
+    """The node's own weight in the four slopes (slab[45:49]: +x, -x, +y, -y; m^-1), for a node
+    at corner (dx, dy) of the foot's cell."""
+    sx = _corner_slope(weights[4:8], dx, dy) / step[0]
+    sy = _corner_slope(weights[8:12], dx, dy) / step[1]
+    slab[45], slab[46], slab[47], slab[48] = sx, sx, sy, sy
+    if side_x != 0:
+        slab[45 if side_x > 0 else 46] = _corner_slope(weights[16:20], dx - side_x, dy) / step[0]
+    if side_y != 0:
+        slab[47 if side_y > 0 else 48] = _corner_slope(weights[32:36], dx, dy - side_y) / step[1]
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _doomed(clear, ix, iy, step, vel, cos, sin, c_foot, par):
+    """True if the robot cannot keep off the nearest wall: its speed toward it, the disturbance's
+    added, cannot be braked within the foot's clearance, or, slower than the disturbance, it is
+    pushed in before it can turn to face away."""
     gx, gy = _clearance_gradient(clear, ix, iy, step)
     g = _norm(gx, gy)
     if g <= 1e-12:
         return False
-    closing = -(vx * gx + vy * gy) / g
-    return closing > 0.0 and closing * closing > 2.0 * a_max * max(c_foot, 0.0)
+    facing = (cos * gx + sin * gy) / g  # cosine of the angle between heading and away
+    closing = par[D_XY] - vel * facing
+    c = max(c_foot, 0.0)
+    if closing > 0.0 and closing * closing > 2.0 * par[A_MAX] * c:
+        return True
+    turn = np.arccos(min(max(facing, -1.0), 1.0)) / (par[W_MAX] - par[D_PHI])
+    return vel <= par[D_XY] and c < par[D_XY] * turn
 
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
@@ -264,12 +375,33 @@ def _row_weight(r, k, f):
     return 1.0 - f if r == k else (f if r == k + 1 else 0.0)
 
 
-@numba.njit(cache=True, error_model=ERRORS)
-def _game(slab, w_self, k_self, tab, iv, ttc, cap):
-    """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _rise(plus, minus, d_plus, d_minus):
+    """Largest rate of increase along an axis, moving up (slope plus) or down (slope minus), and
+    its derivative in the node's own value (given the slopes' d_plus, d_minus)."""
+    if plus >= -minus:
+        return (plus, d_plus) if plus > 0.0 else (0.0, 0.0)
+    return -minus, -d_minus
 
-    Each candidate is solved for the node's own value: V = (tau + rest) / (1 - self weight).
-    """
+
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _phi_rows(slab, m, fp, n):
+    """The slab's value and its n slopes at phi column m + fp, per v row, into slab[49:64]."""
+    for q in range(n):
+        for k in range(3):
+            e = 9 * q + 3 * k + m
+            slab[49 + 3 * q + k] = (1.0 - fp) * slab[e] + fp * slab[e + 1]
+
+
+@numba.njit(cache=True, inline="always", error_model=ERRORS)
+def _v_row(slab, q, k, fv):
+    """Row q of _phi_rows at v row k + fv."""
+    return (1.0 - fv) * slab[49 + 3 * q + k] + fv * slab[50 + 3 * q + k]
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _calm_game(slab, w_self, k_self, tab, iv, ttc):
+    """_game without an xy disturbance."""
     tau = tab[iv, T_TAU]
     best = -np.inf if ttc else np.inf
     for wi in range(3):
@@ -283,23 +415,72 @@ def _game(slab, w_self, k_self, tab, iv, ttc, cap):
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
-            rest = tau + (1.0 - fv) * lo_v + fv * hi_v
             coef = w_phi * _row_weight(k_self, k, fv)
-            if coef <= 0.0:
-                val = rest
-            else:
-                val = (
-                    rest / (1.0 - coef) if coef < 1.0 - 1e-9 else cap
-                )  # a node that cannot leave itself
+            if coef >= 1.0 - 1e-9:
+                continue
+            val = (tau + (1.0 - fv) * lo_v + fv * hi_v) / (1.0 - coef)
             best = max(best, val) if ttc else min(best, val)
     return best
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
-    """Hit time (TTC) or cap (TTR) if the step leaves free space; -1 if it stays free."""
-    c1 = clearance_at(clear, lo, step, px, py)
-    cm = clearance_at(clear, lo, step, 0.5 * (x + px), 0.5 * (y + py))
+def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
+    """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
+
+    Each control meets its own worst xy disturbance of length r (m): the foot moved by r up its
+    value's slopes (TTR), down them (TTC); exact for the linear part of the interpolation. Each
+    candidate is solved for the node's own value V, which enters the interpolation (weight
+    coef) and the slopes (linearised about v_self): V = tau + rest + coef V + r |rise(V)|. A
+    candidate that cannot leave its node (no solution) is no candidate.
+    """
+    tau = tab[iv, T_TAU]
+    best = -np.inf if ttc else np.inf
+    sign = -1.0 if ttc else 1.0
+    if r <= 0.0:
+        return _calm_game(slab, w_self, k_self, tab, iv, ttc)
+    for wi in range(3):
+        m = int(tab[iv, T_MW + wi])
+        fp = tab[iv, T_FW + wi]
+        w_phi = _row_weight(1, m, fp)
+        _phi_rows(slab, m, fp, 5)
+        for ai in range(3):
+            k = int(tab[iv, T_KA + ai])
+            fv = tab[iv, T_FA + ai]
+            own = w_phi * _row_weight(k_self, k, fv)  # the candidate's weight on the node's entry
+            rise, q = 0.0, 0.0
+            if r > 0.0:
+                rise_x, d_x = _rise(
+                    sign * _v_row(slab, 1, k, fv),
+                    sign * _v_row(slab, 2, k, fv),
+                    sign * own * slab[45],
+                    sign * own * slab[46],
+                )
+                rise_y, d_y = _rise(
+                    sign * _v_row(slab, 3, k, fv),
+                    sign * _v_row(slab, 4, k, fv),
+                    sign * own * slab[47],
+                    sign * own * slab[48],
+                )
+                rise = _norm(rise_x, rise_y)
+                if rise > 0.0:
+                    q = min(sign * r * (rise_x * d_x + rise_y * d_y) / rise, 0.0)
+            denominator = 1.0 - w_self * own - q
+            if denominator <= 1e-9:
+                continue
+            val = (tau + _v_row(slab, 0, k, fv) + sign * r * rise - q * v_self) / denominator
+            best = max(best, val) if ttc else min(best, val)
+    return best
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
+    """Hit time (TTC) or cap (TTR) if the step leaves free space when the disturbance moves its
+    foot by r (m) toward the nearest wall; -1 if it stays free.
+
+    Clearance is 1-Lipschitz: moving a point by r toward the wall takes r off its clearance.
+    """
+    c1 = clearance_at(clear, lo, step, px, py) - r
+    cm = clearance_at(clear, lo, step, 0.5 * (x + px), 0.5 * (y + py)) - 0.5 * r
     if c1 >= 0.0 and cm >= 0.0:
         return -1.0
     if not ttc:
@@ -310,12 +491,14 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau):
 
 
 @numba.njit(cache=True, error_model=ERRORS)
-def _path_blocked(clear, lo, step, x, y, px, py):
-    """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space."""
+def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
+    """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space when the
+    disturbance moves its points toward the wall, from r0 (m) at its start to r1 at its end."""
     n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
     for i in range(1, n + 1):
         f = i / n
-        if clearance_at(clear, lo, step, x + f * (px - x), y + f * (py - y)) < 0.0:
+        margin = r0 + f * (r1 - r0)
+        if clearance_at(clear, lo, step, x + f * (px - x), y + f * (py - y)) < margin:
             return True
     return False
 
@@ -346,46 +529,50 @@ def _lattice_step(
     weights,
 ):
     """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes
-    jv, jp in v, phi.
+    jv, jp in v, phi, under its worst xy disturbance.
 
     Only x, y are interpolated, so a step that lands on v and phi nodes adds no v or phi
-    interpolation error. The node's own weight is solved for, as in _game. The goal is checked
-    only where the step can reach it (near_goal), walls only beyond `room` (m) from the node.
+    interpolation error. The disturbance moves the foot by r = tau d_xy: up the interpolant's
+    slope, toward the wall in the path check, away from the goal (the goal disc shrinks by r).
+    The node's own weight is solved for, as in _game. The goal is checked only where the step
+    can reach it (near_goal), walls only beyond `room` (m) from the node.
     """
     cap = par[CAP]
+    r = tau * par[D_XY]
     if near_goal:
-        t = goal_hit_fraction(x, y, mx, my, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        goal_r = max(par[GOAL_R] - r, 0.0)
+        t = goal_hit_fraction(x, y, mx, my, par[GOAL_X], par[GOAL_Y], goal_r)
         if t >= 0.0:
             return 0.5 * t * tau
-        t = goal_hit_fraction(mx, my, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        t = goal_hit_fraction(mx, my, px, py, par[GOAL_X], par[GOAL_Y], goal_r)
         if t >= 0.0:
             return 0.5 * (1.0 + t) * tau
+    # the path lies within the disc around (x, y) through its farther end
+    far = np.sqrt(max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2)) + r
     nx, ny = free.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
-    # the path lies within the disc around (x, y) through its farther end
-    if room > 0.0 and room * room > max(
-        (mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2
-    ):
-        w00, w10, w01, w11 = (1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty
+    v00, v10 = values[jx, jy, jv, jp], values[jx + 1, jy, jv, jp]
+    v01, v11 = values[jx, jy + 1, jv, jp], values[jx + 1, jy + 1, jv, jp]
+    if room > 0.0 and room > far:  # all four corners free: plain bilinear weights
+        w = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty)
+        sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
+        sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) / step[1]
     else:
-        if _path_blocked(clear, lo, step, x, y, mx, my) or _path_blocked(
-            clear, lo, step, mx, my, px, py
+        if _path_blocked(clear, lo, step, x, y, mx, my, 0.0, 0.5 * r) or _path_blocked(
+            clear, lo, step, mx, my, px, py, 0.5 * r, r
         ):
             return cap
         if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
             return cap
-        w00, w10, w01, w11 = weights[0], weights[1], weights[2], weights[3]
-    rest = tau + (
-        w00 * values[jx, jy, jv, jp]
-        + w10 * values[jx + 1, jy, jv, jp]
-        + w01 * values[jx, jy + 1, jv, jp]
-        + w11 * values[jx + 1, jy + 1, jv, jp]
-    )
+        w = (weights[0], weights[1], weights[2], weights[3])
+        sx = (weights[4] * v00 + weights[5] * v10 + weights[6] * v01 + weights[7] * v11) / step[0]
+        sy = (weights[8] * v00 + weights[9] * v10 + weights[10] * v01 + weights[11] * v11) / step[1]
+    rest = tau + r * _norm(sx, sy) + w[0] * v00 + w[1] * v10 + w[2] * v01 + w[3] * v11
     dx, dy = ix - jx, iy - jy
     if jv != iv or jp != ip or not (0 <= dx <= 1 and 0 <= dy <= 1):
         return rest
-    w_self = (w00, w10, w01, w11)[dx + 2 * dy]
+    w_self = w[dx + 2 * dy]
     rest -= w_self * values[ix, iy, iv, ip]
     return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
 
@@ -440,17 +627,16 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
 
 @numba.njit(cache=True, error_model=ERRORS)
 def _lattice_steps(
-    values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, ux, uy, weights
+    values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, weights
 ):
-    """Best TTR over the steps that land on v and phi nodes (the control cancels the heading
-    disturbance).
+    """Best TTR over the steps that land on v and phi nodes, each under its worst xy disturbance
+    (the control cancels the heading disturbance).
 
     Straight on at constant speed (the foot up to LONG_CELLS away), exact arcs turning one phi
     slice at the net rate w_max - d_phi, and one v node up or down while turning one slice.
     """
     nphi = values.shape[3]
     best = par[CAP]
-    dx, dy = par[D_XY] * ux, par[D_XY] * uy
     reach = par[REACH] * min(step[0], step[1])  # no step goes farther
     near_goal = (
         par[GOAL_R] >= 0.0 and _norm(x - par[GOAL_X], y - par[GOAL_Y]) <= par[GOAL_R] + reach
@@ -461,8 +647,6 @@ def _lattice_steps(
     for c in range(N_LATTICE):
         tau, mx, my, px, py, jv, jp = _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, step[2])
         if tau < np.inf:
-            mx, my = x + mx + 0.5 * tau * dx, y + my + 0.5 * tau * dy
-            px, py = x + px + tau * dx, y + py + tau * dy
             best = min(
                 best,
                 _lattice_step(
@@ -475,10 +659,10 @@ def _lattice_steps(
                     tau,
                     x,
                     y,
-                    mx,
-                    my,
-                    px,
-                    py,
+                    x + mx,
+                    y + my,
+                    x + px,
+                    y + py,
                     ix,
                     iy,
                     iv,
@@ -495,12 +679,14 @@ def _lattice_steps(
 
 @numba.njit(cache=True, error_model=ERRORS)
 def update_node(
-    values, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights
+    values, band, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights
 ):
     """New value of one node: tau + the game's value at the foot, or the step's hit time/cap.
 
-    TTR also offers the lattice steps (_lattice_steps), which still count when the short
-    step is blocked.
+    The xy disturbance moves the foot by r = tau d_xy, each control's worst way: toward the
+    nearest wall in the wall checks, away from the goal (its disc shrinks by r), along its value's
+    slope in the game. TTR also offers the lattice steps (_lattice_steps), which still count when
+    the short step is blocked.
     """
     ttc = par[MODE] == TTC
     cap = par[CAP]
@@ -509,13 +695,11 @@ def update_node(
         return values[ix, iy, iv, ip]
     x, y = lo[0] + ix * step[0], lo[1] + iy * step[1]
     vel = tab[iv, T_VEL]
-    ux, uy = 0.0, 0.0
-    if par[D_XY] > 0.0:
-        ux, uy = _disturbance_direction(values, free, clear, ix, iy, iv, ip, step, heads, cap, ttc)
-    px = x + tau * (vel * heads[ip, H_COS] + par[D_XY] * ux)
-    py = y + tau * (vel * heads[ip, H_SIN] + par[D_XY] * uy)
+    r = tau * par[D_XY]
+    px = x + tau * vel * heads[ip, H_COS]
+    py = y + tau * vel * heads[ip, H_SIN]
     if not ttc and par[GOAL_R] >= 0.0:
-        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], par[GOAL_R])
+        t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], max(par[GOAL_R] - r, 0.0))
         if t >= 0.0:
             return t * tau
     straight = cap
@@ -537,8 +721,6 @@ def update_node(
             iv,
             ip,
             heads,
-            ux,
-            uy,
             weights,
         )
     short = True
@@ -546,28 +728,70 @@ def update_node(
     if room[ix, iy] <= 3.0 * max(
         step[0], step[1]
     ):  # no short step from farther can leave free space
-        hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau)
+        hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r)
         if hit >= 0.0:
             if ttc:
                 return hit
             short = False
         elif ttc:
-            c_foot = clearance_at(clear, lo, step, px, py)
-            vx, vy = vel * heads[ip, H_COS], vel * heads[ip, H_SIN]
-            doomed = _cannot_brake(clear, ix, iy, step, vx, vy, c_foot, par[A_MAX])
+            c_foot = clearance_at(clear, lo, step, px, py) - r
+            doomed = _doomed(
+                clear, ix, iy, step, vel, heads[ip, H_COS], heads[ip, H_SIN], c_foot, par
+            )
     bv = int(tab[iv, T_BV])
     w_self = -1.0
     if short:
         w_self = _fill_slab(
-            values, free, clear, lo, step, ix, iy, px, py, bv, iv, ip, doomed, slab, weights
+            values,
+            band,
+            free,
+            clear,
+            lo,
+            step,
+            ix,
+            iy,
+            px,
+            py,
+            r,
+            bv,
+            iv,
+            ip,
+            doomed,
+            ttc,
+            cap,
+            slab,
+            weights,
         )
     if w_self < 0.0:
         return tau if ttc else straight
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
-    best = max(_game(slab, w_self, iv - bv, tab, iv, ttc, cap), 0.0)
-    # max over the disturbance of min(game, straight) = min(max, straight):
-    # straight ignores its sign
+    best = max(_game(slab, w_self, iv - bv, tab, iv, ttc, r, values[ix, iy, iv, ip]), 0.0)
+    # every candidate, short or lattice step, already holds its own worst disturbance
     return min(cap, best, straight)
+
+
+@numba.njit(cache=True, parallel=True, error_model=ERRORS)
+def blocked_band(shape, clear, room, lo, step, par, tab, heads):
+    """Nodes whose short step leaves free space under the disturbance (TTR's wall band)."""
+    nx, ny, nv, nphi = shape
+    band = np.zeros(shape, np.bool_)
+    for ix in numba.prange(nx):
+        for iy in range(ny):
+            if room[ix, iy] > 3.0 * max(step[0], step[1]):
+                continue
+            x, y = lo[0] + ix * step[0], lo[1] + iy * step[1]
+            for iv in range(nv):
+                tau, vel = tab[iv, T_TAU], tab[iv, T_VEL]
+                if not np.isfinite(tau):
+                    continue
+                r = tau * par[D_XY]
+                for ip in range(nphi):
+                    px = x + tau * vel * heads[ip, H_COS]
+                    py = y + tau * vel * heads[ip, H_SIN]
+                    band[ix, iy, iv, ip] = (
+                        _blocked_step(clear, lo, step, x, y, px, py, False, 1.0, tau, r) >= 0.0
+                    )
+    return band
 
 
 @numba.njit(cache=True, inline="always", error_model=ERRORS)
@@ -585,6 +809,7 @@ def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
 def _sweep_quadrant(
     values,
     active,
+    band,
     free,
     clear,
     room,
@@ -608,8 +833,8 @@ def _sweep_quadrant(
     """
     nx, ny, nv, _ = values.shape
     reach = int(par[REACH])
-    slab = np.empty(9)
-    weights = np.empty(4)
+    slab = np.empty(64)
+    weights = np.empty(36)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -623,28 +848,27 @@ def _sweep_quadrant(
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
-                    # both value functions are iterated down from the cap:
-                    # keep the sequence monotone
-                    new = min(
-                        old,
-                        update_node(
-                            values,
-                            free,
-                            clear,
-                            room,
-                            lo,
-                            step,
-                            par,
-                            tab,
-                            heads,
-                            ix,
-                            iy,
-                            iv,
-                            ip,
-                            slab,
-                            weights,
-                        ),
+                    # iterated down from the cap; only down where par[DOWN] (see _iterate)
+                    new = update_node(
+                        values,
+                        band,
+                        free,
+                        clear,
+                        room,
+                        lo,
+                        step,
+                        par,
+                        tab,
+                        heads,
+                        ix,
+                        iy,
+                        iv,
+                        ip,
+                        slab,
+                        weights,
                     )
+                    if par[DOWN] > 0.0:
+                        new = min(new, old)
                     values[ix, iy, iv, ip] = new
                     col = max(col, abs(new - old))
             if col > lock_eps:
@@ -661,6 +885,7 @@ PHASES = np.array([[0, 3], [1, 2]], np.int64)
 def sweep(
     values,
     active,
+    band,
     free,
     clear,
     room,
@@ -690,6 +915,7 @@ def sweep(
             changes[q] = _sweep_quadrant(
                 values,
                 active,
+                band,
                 free,
                 clear,
                 room,

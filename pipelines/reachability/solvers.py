@@ -14,6 +14,7 @@ from pipelines.reachability.grid import StateGrid
 from pipelines.reachability.value_function import ValueFunction
 
 LONG_CELLS = 2.0  # TTR's straight step moves the foot at most this many cells along each axis
+FREE_TTC_ITERATIONS = 20  # TTC sweeps that may raise values (see _iterate)
 
 
 def node_clearance(free: np.ndarray, spacing_xy) -> np.ndarray:
@@ -84,12 +85,20 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
     d_xy, d_phi = par[kernels.D_XY], par[kernels.D_PHI]
     vel = np.clip(v, 0.0, v_max)
+    ttr = par[kernels.MODE] == kernels.TTR
+    # TTR turns exactly one slice at the net rate (no heading interpolation on its fastest
+    # paths) and moves at most one cell with any xy disturbance up to v_max / 10, so the step,
+    # and the dissipation it brings, is the same with and without the disturbance (otherwise a
+    # disturbed TTR read below the undisturbed one at 0.9% of the nodes); TTC turns at the full
+    # rate for the same reason, and steps exactly one cell (its braking boundary is sharper so)
+    turn = w_max - d_phi if ttr else w_max
+    drift = max(d_xy, 0.1 * v_max) if ttr else d_xy
     with np.errstate(divide="ignore"):
         tau = np.minimum.reduce(
             [
-                np.full(nv, h[3] / (w_max - d_phi)),
+                np.full(nv, h[3] / turn),
                 np.full(nv, h[2] / a_max),
-                min(h[0], h[1]) / (vel + d_xy),
+                min(h[0], h[1]) / (vel + drift),
             ]
         )
     t = np.where(np.isfinite(tau), tau, 0.0)
@@ -123,7 +132,7 @@ def _lattice_taus(tab, v, vel, h, par):
     )
     ttr = par[kernels.MODE] == kernels.TTR
     with np.errstate(divide="ignore"):
-        long = LONG_CELLS * min(h[0], h[1]) / (vel + d_xy)
+        long = LONG_CELLS * min(h[0], h[1]) / (vel + max(d_xy, 0.1 * par[kernels.V_MAX]))
     tab[:, kernels.T_LONG] = np.where(
         ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf
     )
@@ -192,12 +201,23 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
     dirty_prev = np.ones(grid.shape[:2], bool)
     start = time.perf_counter()
+    band = (
+        kernels.blocked_band(grid.shape, clear, room, lo, step, par, tab, heads)
+        if par[kernels.MODE] == kernels.TTR
+        else np.zeros((1, 1, 1, 1), bool)
+    )
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
+        # TTR only ever comes down from the cap. TTC may need to come back up near walls (its
+        # scheme is not monotone there: kept down from the start, it locked in values that
+        # depend on the sweep order), until FREE_TTC_ITERATIONS, when the last few oscillating
+        # nodes are held to settle
+        par[kernels.DOWN] = par[kernels.MODE] == kernels.TTR or it >= FREE_TTC_ITERATIONS
         dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
         change = kernels.sweep(
             values,
             active,
+            band,
             free,
             clear,
             room,

@@ -66,9 +66,14 @@ def state_grid(occ, spec: GridSpec, starts=None, goal=None) -> StateGrid:
 
 
 def obstacle_field(occ, grid: StateGrid) -> tuple[np.ndarray, np.ndarray]:
-    """Free (x, y) nodes of a grid and their signed distance to the dilated obstacles."""
-    xy = np.stack(grid.xy_nodes(), axis=-1)
-    return occ.is_free(xy), occ.distance_to_obstacles(xy)
+    """Free (x, y) nodes of a grid (positive clearance) and their signed distance to the dilated
+    obstacles.
+
+    From the clearance, not from the map cell a node falls in: that cell lies to the node's upper
+    right, which shifted every wall by half a cell toward -x, -y.
+    """
+    clearance = occ.distance_to_obstacles(np.stack(grid.xy_nodes(), axis=-1))
+    return clearance > 0.0, clearance
 
 
 def subsample(vf: ValueFunction, factor: int, grid: StateGrid) -> ValueFunction:
