@@ -8,18 +8,19 @@ robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, 
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
 buildings:
   resolution: 0.05
-  # office-like plans: rooms 3.5 to 7 m, doors 0.8 to 1.4 m, 20% of them narrow (0.6 to 0.75 m),
-  # corridors 1.2 to 2.5 m, 5% of the floor furniture
+  # office-like plans: rooms 4 to 9 m, doors 0.8 to 1.2 m, 15% of them narrow (0.6 to 0.75 m),
+  # corridors 1.2 to 2.5 m, 3% of the floor furniture (2 x 25 test tasks, expert only: 58% hard,
+  # 34% medium, 8% easy; rooms 3.5 to 7 m, doors to 1.4 m, 20% narrow, 5% furniture: 72/20/8)
   train:
-    - procedural: {seed: 1, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 2, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 3, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 4, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 5, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 6, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 1, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 2, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 3, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 4, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 5, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 6, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
   test:
-    - procedural: {seed: 101, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
-    - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.4], narrow_door_fraction: 0.2, min_room_m: 3.5, max_room_m: 7.0, clutter_density: 0.05}
+    - procedural: {seed: 101, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
 # 8 goals per training building with 6 starts each: one TTR map serves six episodes
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
