@@ -1,4 +1,4 @@
-# The study (`make study`): the paper's comparison at laptop scale, 48 min on 2 cores (measured;
+# The study (`make study`): the paper's comparison at laptop scale, 40 min on 2 cores (measured;
 # the aim is an hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
 # data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
 # tasks. No E2E agents: exploring data labels waypoints only (see the README).
