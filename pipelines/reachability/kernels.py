@@ -54,6 +54,7 @@ H_COS, H_SIN, H_ARC, H_MIX, N_HEAD = 0, 1, 2, 18, 34
 # made convergence creep
 N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
+AT_CAP = -2.0  # _fill_slab's answer when every corner it read is at the cap
 ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
 
 
@@ -297,6 +298,7 @@ def _fill_slab(
     gx0, gx1, gx2, gx3 = weights[4], weights[5], weights[6], weights[7]
     gy0, gy1, gy2, gy3 = weights[8], weights[9], weights[10], weights[11]
     hx, hy = 1.0 / step[0], 1.0 / step[1]
+    lowest = np.inf
     for k in range(3):
         kv = bv + k
         for m in range(3):
@@ -305,6 +307,7 @@ def _fill_slab(
             e = k * 3 + m
             v00, v10 = values[jx, jy, kv, jp], values[jx + 1, jy, kv, jp]
             v01, v11 = values[jx, jy + 1, kv, jp], values[jx + 1, jy + 1, kv, jp]
+            lowest = min(lowest, min(min(v00, v10), min(v01, v11)))
             if (
                 not ttc
                 and max(max(v00, v10), max(v01, v11)) >= cap
@@ -326,6 +329,8 @@ def _fill_slab(
             if side_y != 0:
                 out = _slope(values, weights[32:36], jx, jy + side_y, kv, jp) / step[1]
                 slab[(27 if side_y > 0 else 36) + e] = out
+    if lowest >= cap and not doomed:
+        return AT_CAP
     if not own_done:
         _own_slopes(dx, dy, side_x, side_y, step, weights, slab)
     slab[(iv - bv) * 3 + 1] -= w_self * values[ix, iy, iv, ip]
@@ -548,13 +553,14 @@ def _lattice_step(
         if t >= 0.0:
             return 0.5 * (1.0 + t) * tau
     # the path lies within the disc around (x, y) through its farther end
-    far = np.sqrt(max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2)) + r
+    span = room - r  # the path, moved by up to r, stays within room of the node if within span
+    far = max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2)
     nx, ny = free.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
     v00, v10 = values[jx, jy, jv, jp], values[jx + 1, jy, jv, jp]
     v01, v11 = values[jx, jy + 1, jv, jp], values[jx + 1, jy + 1, jv, jp]
-    if room > 0.0 and room > far:  # all four corners free: plain bilinear weights
+    if span > 0.0 and span * span > far:  # all four corners free: plain bilinear weights
         w = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty)
         sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
         sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) / step[1]
@@ -568,7 +574,9 @@ def _lattice_step(
         w = (weights[0], weights[1], weights[2], weights[3])
         sx = (weights[4] * v00 + weights[5] * v10 + weights[6] * v01 + weights[7] * v11) / step[0]
         sy = (weights[8] * v00 + weights[9] * v10 + weights[10] * v01 + weights[11] * v11) / step[1]
-    rest = tau + r * _norm(sx, sy) + w[0] * v00 + w[1] * v10 + w[2] * v01 + w[3] * v11
+    rest = tau + w[0] * v00 + w[1] * v10 + w[2] * v01 + w[3] * v11
+    if r > 0.0:
+        rest += r * _norm(sx, sy)
     dx, dy = ix - jx, iy - jy
     if jv != iv or jp != ip or not (0 <= dx <= 1 and 0 <= dy <= 1):
         return rest
@@ -762,6 +770,8 @@ def update_node(
             slab,
             weights,
         )
+    if w_self == AT_CAP:  # every corner at the cap: so is every short step
+        return min(cap, straight)
     if w_self < 0.0:
         return tau if ttc else straight
     # ghost corners (TTC) can extrapolate below zero: a time is never negative
