@@ -83,7 +83,7 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     lo, h, nv = grid.lo_array, grid.spacing, grid.shape[2]
     v = grid.axes[2]
     v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
-    d_xy, d_phi = par[kernels.D_XY], par[kernels.D_PHI]
+    d_phi = par[kernels.D_PHI]
     vel = np.clip(v, 0.0, v_max)
     ttr = par[kernels.MODE] == kernels.TTR
     # TTR turns exactly one slice at the net rate (no heading interpolation on its fastest
@@ -92,7 +92,7 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     # disturbed TTR read below the undisturbed one at 0.9% of the nodes); TTC turns at the full
     # rate for the same reason, and steps exactly one cell (its braking boundary is sharper so)
     turn = w_max - d_phi if ttr else w_max
-    drift = max(d_xy, 0.1 * v_max) if ttr else d_xy
+    drift = _drift(par)
     with np.errstate(divide="ignore"):
         tau = np.minimum.reduce(
             [
@@ -122,17 +122,18 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
     return tab
 
 
+def _drift(par) -> float:
+    """The xy drift (m/s) a step allows for; TTR's is the same for any disturbance to v_max / 10."""
+    d_xy = par[kernels.D_XY]
+    return max(d_xy, 0.1 * par[kernels.V_MAX]) if par[kernels.MODE] == kernels.TTR else d_xy
+
+
 def _lattice_taus(tab, v, vel, h, par):
     """Fill the lattice steps' taus (inf where a step does not apply; only TTR uses them)."""
-    w_max, a_max, d_xy, d_phi = (
-        par[kernels.W_MAX],
-        par[kernels.A_MAX],
-        par[kernels.D_XY],
-        par[kernels.D_PHI],
-    )
+    w_max, a_max, d_phi = par[kernels.W_MAX], par[kernels.A_MAX], par[kernels.D_PHI]
     ttr = par[kernels.MODE] == kernels.TTR
     with np.errstate(divide="ignore"):
-        long = LONG_CELLS * min(h[0], h[1]) / (vel + max(d_xy, 0.1 * par[kernels.V_MAX]))
+        long = LONG_CELLS * min(h[0], h[1]) / (vel + _drift(par))
     tab[:, kernels.T_LONG] = np.where(
         ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf
     )
