@@ -12,8 +12,9 @@ buildings:
 tasks: {train_per_building: 20, test_per_building: 10, seed: 0}
 values: {xy_spacing: 0.1, ttc_spacing: 0.05, v_cells: 9, v_lo: -0.1, v_hi: 0.7, phi_cells: 24, window_margin: 1.5}
 generate: {experts: [reachability, heuristic], replan_s: 1.5, episodes_per_shard: 10}
-# lr 5e-4 instead of the paper's 1e-4: a few hundred samples need more steps per sample to learn
-train: {heads: [wayptnav, e2e], backbone: small, image_size: 64, epochs: 30, batch_size: 48, lr: 5.0e-4}
+# lr 5e-4 instead of the paper's 1e-4: a few hundred samples need more steps per sample to learn;
+# batch 16: the heuristic expert times out in front of most doors, and its data is a few dozen samples
+train: {heads: [wayptnav, e2e], backbone: small, image_size: 64, epochs: 30, batch_size: 16, lr: 5.0e-4}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, e2e-reachability, e2e-heuristic,
            expert-reachability, expert-heuristic]
