@@ -9,10 +9,11 @@ The xy disturbance moves each control's foot by r = tau d_xy its own worst way: 
 nearest wall in the wall checks (clearance is 1-Lipschitz, so that takes r off the clearance),
 away from the goal (its disc shrinks by r), and along the steepest rise (TTR) or fall (TTC) of
 the interpolated value, exact for its linear part, with the neighbour cell's slope where the
-disc crosses a cell edge. TTC's slopes see walls through ghost values that reach zero at the
-sub-cell wall, so a state next to a wall is pushed into it; TTR's wall band (nodes whose own
-step is blocked, at the cap) is left out of its neighbours' interpolation, where it would spread
-a band thinner than a cell over the whole cell. Each candidate is solved for the node's own
+disc crosses a cell edge. Where the robot cannot keep off the wall (_doomed: it cannot brake,
+or is pushed in before it can turn away), TTC's interpolation and slopes see the wall through
+ghost values that reach zero at the sub-cell wall, so it is pushed into it; TTR's wall band
+(nodes whose own step is blocked, at the cap) is left out of its neighbours' interpolation,
+where it would spread a band thinner than a cell over the whole cell. Each candidate is solved for the node's own
 value (its weight in the interpolation and in the slopes), which makes slow states converge in
 one pass and lets a robot at rest be pushed.
 
