@@ -13,9 +13,9 @@ disc crosses a cell edge. Where the robot cannot keep off the wall (_doomed: it 
 or is pushed in before it can turn away), TTC's interpolation and slopes see the wall through
 ghost values that reach zero at the sub-cell wall, so it is pushed into it; TTR's wall band
 (nodes whose own step is blocked, at the cap) is left out of its neighbours' interpolation,
-where it would spread a band thinner than a cell over the whole cell. Each candidate is solved for the node's own
-value (its weight in the interpolation and in the slopes), which makes slow states converge in
-one pass and lets a robot at rest be pushed.
+where it would spread a band thinner than a cell over the whole cell. Each candidate is solved
+for the node's own value (its weight in the interpolation and in the slopes), which makes slow
+states converge in one pass and lets a robot at rest be pushed.
 
 TTR also offers lattice steps that land exactly on v and phi nodes (straight on, exact arcs of one
 phi slice, one v node up or down while turning one slice): only x, y are interpolated along
