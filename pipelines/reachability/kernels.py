@@ -533,6 +533,7 @@ def _lattice_step(
     near_goal,
     room,
     weights,
+    bound,
 ):
     """TTR of a step of duration tau through (mx, my) at tau / 2 to (px, py), landing on nodes
     jv, jp in v, phi, under its worst xy disturbance.
@@ -541,7 +542,8 @@ def _lattice_step(
     interpolation error. The disturbance moves the foot by r = tau d_xy: up the interpolant's
     slope, toward the wall in the path check, away from the goal (the goal disc shrinks by r).
     The node's own weight is solved for, as in _game. The goal is checked only where the step
-    can reach it (near_goal), walls only beyond `room` (m) from the node.
+    can reach it (near_goal), walls only beyond `room` (m) from the node. A step that cannot beat
+    `bound` (its time is at least tau plus its lowest corner) returns the cap unchecked.
     """
     cap = par[CAP]
     r = tau * par[D_XY]
@@ -561,6 +563,8 @@ def _lattice_step(
     jy, ty = _cell(py, lo[1], step[1], ny)
     v00, v10 = values[jx, jy, jv, jp], values[jx + 1, jy, jv, jp]
     v01, v11 = values[jx, jy + 1, jv, jp], values[jx + 1, jy + 1, jv, jp]
+    if tau + min(min(v00, v10), min(v01, v11)) >= bound:
+        return cap
     if span > 0.0 and span * span > far:  # all four corners free: plain bilinear weights
         w = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty)
         sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
@@ -636,16 +640,15 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
 
 @numba.njit(cache=True, error_model=ERRORS)
 def _lattice_steps(
-    values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, weights
+    values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, weights, best
 ):
-    """Best TTR over the steps that land on v and phi nodes, each under its worst xy disturbance
-    (the control cancels the heading disturbance).
+    """Best TTR, `best` or lower, over the steps that land on v and phi nodes, each under its
+    worst xy disturbance (the control cancels the heading disturbance).
 
     Straight on at constant speed (the foot up to LONG_CELLS away), exact arcs turning one phi
     slice at the net rate w_max - d_phi, and one v node up or down while turning one slice.
     """
     nphi = values.shape[3]
-    best = par[CAP]
     reach = par[REACH] * min(step[0], step[1])  # no step goes farther
     near_goal = (
         par[GOAL_R] >= 0.0 and _norm(x - par[GOAL_X], y - par[GOAL_Y]) <= par[GOAL_R] + reach
@@ -681,6 +684,7 @@ def _lattice_steps(
                     near_goal,
                     free_within,
                     weights,
+                    best,
                 ),
             )
     return best
@@ -711,27 +715,6 @@ def update_node(
         t = goal_hit_fraction(x, y, px, py, par[GOAL_X], par[GOAL_Y], max(par[GOAL_R] - r, 0.0))
         if t >= 0.0:
             return t * tau
-    straight = cap
-    if not ttc:
-        straight = _lattice_steps(
-            values,
-            free,
-            clear,
-            room,
-            lo,
-            step,
-            par,
-            tab,
-            vel,
-            x,
-            y,
-            ix,
-            iy,
-            iv,
-            ip,
-            heads,
-            weights,
-        )
     short = True
     doomed = False
     if room[ix, iy] <= 3.0 * max(
@@ -771,14 +754,37 @@ def update_node(
             slab,
             weights,
         )
-    if w_self == AT_CAP:  # every corner at the cap: so is every short step
-        return min(cap, straight)
-    if w_self < 0.0:
-        return tau if ttc else straight
-    # ghost corners (TTC) can extrapolate below zero: a time is never negative
-    best = max(_game(slab, w_self, iv - bv, tab, iv, ttc, r, values[ix, iy, iv, ip]), 0.0)
+    best = cap  # also when every corner is at the cap (AT_CAP): so is every short step
+    if w_self >= 0.0:
+        # ghost corners (TTC) can extrapolate below zero: a time is never negative
+        best = min(
+            cap, max(_game(slab, w_self, iv - bv, tab, iv, ttc, r, values[ix, iy, iv, ip]), 0.0)
+        )
+    elif ttc and w_self != AT_CAP:
+        return tau
+    if ttc:
+        return best
     # every candidate, short or lattice step, already holds its own worst disturbance
-    return min(cap, best, straight)
+    return _lattice_steps(
+        values,
+        free,
+        clear,
+        room,
+        lo,
+        step,
+        par,
+        tab,
+        vel,
+        x,
+        y,
+        ix,
+        iy,
+        iv,
+        ip,
+        heads,
+        weights,
+        best,
+    )
 
 
 @numba.njit(cache=True, parallel=True, error_model=ERRORS)
