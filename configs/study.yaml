@@ -1,5 +1,5 @@
-# The study (`make study`): the paper's comparison at laptop scale, 40 min on 2 cores (measured;
-# the aim is an hour). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
+# The study (`make study`): the paper's comparison at laptop scale, within the hour on 2 cores
+# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
 # data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
 # tasks. No E2E agents: exploring data labels waypoints only (see the README).
 # How it differs from the paper: see the README's "Study" section.
@@ -8,19 +8,22 @@ robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, 
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
 buildings:
   resolution: 0.05
-  # office-like plans: rooms 4 to 9 m, doors 0.8 to 1.2 m, 15% of them narrow (0.6 to 0.75 m),
-  # corridors 1.2 to 2.5 m, 3% of the floor furniture (2 x 25 test tasks, expert only: 58% hard,
-  # 34% medium, 8% easy; rooms 3.5 to 7 m, doors to 1.4 m, 20% narrow, 5% furniture: 72/20/8)
+  # office-like plans, 16 x 12 m: a corridor (1.2 to 2.5 m) and open-plan rooms of 6 to 12 m,
+  # doors 0.8 to 1.2 m, 15% of them narrow (0.6 to 0.75 m), 10% of the floor furniture. Tasks
+  # that cross a door are nearly all hard or medium for the time-optimal expert; easy ones stay in
+  # a room. Expert only, 2 x 30 test tasks: 48% hard, 30% medium, 22% easy (the paper: 48/31/20);
+  # 12 x 10 m with rooms 4 to 9 m and 3% furniture: 58/34/8 (2 x 25); rooms 6 to 12 m in
+  # 12 x 10 m (one room and the corridor): 27/43/30; doors 0.8 to 1.0 m, 20% narrow: 70/22/8
   train:
-    - procedural: {seed: 1, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 2, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 3, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 4, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 5, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 6, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 1, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 2, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 3, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 4, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 5, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 6, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
   test:
-    - procedural: {seed: 101, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
-    - procedural: {seed: 102, width_m: 12, height_m: 10, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 4.0, max_room_m: 9.0, clutter_density: 0.03}
+    - procedural: {seed: 101, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
 # 8 goals per training building with 6 starts each: one TTR map serves six episodes
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
