@@ -11,9 +11,9 @@ buildings:
   # office-like plans, 16 x 12 m: a corridor (1.2 to 2.5 m) and open-plan rooms of 6 to 12 m,
   # doors 0.8 to 1.2 m, 15% of them narrow (0.6 to 0.75 m), 10% of the floor furniture. Tasks
   # that cross a door are nearly all hard or medium for the time-optimal expert; easy ones stay in
-  # a room. Expert only, 2 x 30 test tasks: 48% hard, 30% medium, 22% easy (the paper: 48/31/20);
-  # 12 x 10 m with rooms 4 to 9 m and 3% furniture: 58/34/8 (2 x 25); rooms 6 to 12 m in
-  # 12 x 10 m (one room and the corridor): 27/43/30; doors 0.8 to 1.0 m, 20% narrow: 70/22/8
+  # a room. bench/difficulty_bins.py, expert only, 2 x 30 test tasks: 48/30/22% hard/medium/easy
+  # (the paper: 48/31/20); 12 x 10 m with rooms 4 to 9 m and 3% furniture: 60/32/8; doors 0.8 to
+  # 1.0 m, 20% narrow: 63/28/8
   train:
     - procedural: {seed: 1, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 2, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
