@@ -436,14 +436,14 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
     Each control meets its own worst xy disturbance of length r (m): the foot moved by r up its
     value's slopes (TTR), down them (TTC); exact for the linear part of the interpolation. Each
     candidate is solved for the node's own value V, which enters the interpolation (weight
-    coef) and the slopes (linearised about v_self): V = tau + rest + coef V + r |rise(V)|. A
-    candidate that cannot leave its node (no solution) is no candidate.
+    w_self own) and the slopes (linearised about v_self): V = tau + rest + w_self own V +
+    r |rise(V)|. A candidate that cannot leave its node (no solution) is no candidate.
     """
+    if r <= 0.0:
+        return _calm_game(slab, w_self, k_self, tab, iv, ttc)
     tau = tab[iv, T_TAU]
     best = -np.inf if ttc else np.inf
     sign = -1.0 if ttc else 1.0
-    if r <= 0.0:
-        return _calm_game(slab, w_self, k_self, tab, iv, ttc)
     for wi in range(3):
         m = int(tab[iv, T_MW + wi])
         fp = tab[iv, T_FW + wi]
@@ -453,23 +453,20 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             own = w_phi * _row_weight(k_self, k, fv)  # the candidate's weight on the node's entry
-            rise, q = 0.0, 0.0
-            if r > 0.0:
-                rise_x, d_x = _rise(
-                    sign * _v_row(slab, 1, k, fv),
-                    sign * _v_row(slab, 2, k, fv),
-                    sign * own * slab[45],
-                    sign * own * slab[46],
-                )
-                rise_y, d_y = _rise(
-                    sign * _v_row(slab, 3, k, fv),
-                    sign * _v_row(slab, 4, k, fv),
-                    sign * own * slab[47],
-                    sign * own * slab[48],
-                )
-                rise = _norm(rise_x, rise_y)
-                if rise > 0.0:
-                    q = min(sign * r * (rise_x * d_x + rise_y * d_y) / rise, 0.0)
+            rise_x, d_x = _rise(
+                sign * _v_row(slab, 1, k, fv),
+                sign * _v_row(slab, 2, k, fv),
+                sign * own * slab[45],
+                sign * own * slab[46],
+            )
+            rise_y, d_y = _rise(
+                sign * _v_row(slab, 3, k, fv),
+                sign * _v_row(slab, 4, k, fv),
+                sign * own * slab[47],
+                sign * own * slab[48],
+            )
+            rise = _norm(rise_x, rise_y)
+            q = min(sign * r * (rise_x * d_x + rise_y * d_y) / rise, 0.0) if rise > 0.0 else 0.0
             denominator = 1.0 - w_self * own - q
             if denominator <= 1e-9:
                 continue

@@ -49,7 +49,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (5, "d583114b5a09"),
+    "compute-values": (5, "43b3579c4ca6"),
     "generate": (4, "3c5cbc6502c8"),
     "train": (1, "07d5e7d8a113"),
     "evaluate": (5, "c291abfe6b3f"),

@@ -11,7 +11,8 @@ from pipelines.store import Artifact, Store
 # (tests/test_code_versions.py fails when a stage's code changes until its version is reviewed)
 # (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
 # generate 3: scenes drawn as one mesh (bit-identical frames); generate 4, evaluate 5: one
-# combined lookup on a finer TTC lattice (costs equal to rounding, near-ties may flip).
+# combined lookup on a finer TTC lattice (costs equal to rounding, near-ties may flip);
+# compute-values 5: value functions at the true worst case of the disturbance.
 VERSIONS = {"compute-values": 5, "generate": 4, "train": 1, "evaluate": 5}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
