@@ -13,6 +13,7 @@ import numba
 import numpy as np
 from scipy import ndimage
 
+from pipelines.interpolation import quadrilinear
 from pipelines.planning import Expert, HeuristicCost, ReachabilityCost
 from pipelines.planning.splines import build_candidates
 from pipelines.world.occupancy import OccupancyMap
@@ -59,6 +60,43 @@ def building(rng, res=0.05) -> OccupancyMap:
         if np.hypot(x0 - 6, y0 - 5) > 1.5 and np.hypot(x0 - 9, y0 - 5) > 1.0:
             occ[int(y0 / res) : int((y0 + 0.6) / res), int(x0 / res) : int((x0 + 0.4) / res)] = True
     return OccupancyMap(occ, res)
+
+
+@numba.njit(cache=True)
+def reference_costs(states, pose, ttr, ttr_lo, ttr_step, ttc, ttc_lo, ttc_step, alpha, cap):
+    """The cost the expert scored candidates with before its kernel: two generic quadrilinear
+    lookups (ValueFunction's) per state at the state moved to the world frame."""
+    m, n = states.shape[0], states.shape[1]
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    out = np.empty(m)
+    for i in range(m):
+        acc = 0.0
+        for k in range(n):
+            xr, yr = states[i, k, 0], states[i, k, 1]
+            x, y = pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr
+            v, phi = states[i, k, 2], pose[2] + states[i, k, 3]
+            acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, cap)
+            acc += alpha * (cap - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, cap))
+        out[i] = acc / n
+    return out
+
+
+def same_choices(cost, expert, rng, n_states=40) -> tuple[int, float]:
+    """How often the expert's scoring picks the reference's waypoint from random states, and
+    the largest cost difference (relative to the cost)."""
+    args = []
+    for vf in (cost.ttr, cost.ttc):
+        args += [vf.values, np.asarray(vf.grid.lo, float), np.asarray(vf.grid.spacing, float)]
+    same, worst = 0, 0.0
+    for _ in range(n_states):
+        v0 = rng.uniform(0, 0.6)
+        pose = np.array([rng.uniform(1, 11), rng.uniform(1, 9), rng.uniform(-np.pi, np.pi)])
+        states = expert.candidates(v0).states
+        ours = cost.evaluate(states, pose)
+        ref = reference_costs(states, pose, *args, cost.alpha, cost.ttc_max)
+        same += int(np.argmin(ours) == np.argmin(ref))
+        worst = max(worst, float(np.max(np.abs(ours - ref) / np.maximum(np.abs(ref), 1.0))))
+    return same, worst
 
 
 def time_replan(expert, state, goal, repeats=30) -> tuple[float, float]:
@@ -136,6 +174,11 @@ def main():
                     f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
                     f"replan min {t_min:.1f} ms, median {t_med:.1f} ms"
                 )
+        same, worst = same_choices(c, Expert(c), rng)
+        print(
+            f"{label}: the reference scoring's waypoint (two generic quadrilinear lookups a state) "
+            f"chosen from {same}/40 random states, largest cost difference {worst:.1e} relative"
+        )
     heuristic = HeuristicCost(building(rng), goal)
     for stride in (1, 4):
         expert = Expert(heuristic, cost_stride=stride)

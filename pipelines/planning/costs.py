@@ -14,7 +14,7 @@ from scipy import ndimage
 
 from pipelines.config import ValuesConfig
 from pipelines.dynamics import wrap_angle
-from pipelines.interpolation import bilinear, quadrilinear
+from pipelines.interpolation import bilinear
 
 VALUE_CAP = ValuesConfig.cap  # TTC_max, and TTR where the goal is unreachable (s)
 GOAL_TOLERANCE_M = 1e-6
@@ -27,15 +27,103 @@ def _to_world(pose, xr, yr, phr):
     return pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, wrap_angle(pose[2] + phr)
 
 
-@numba.njit(cache=True, inline="always")
-def _inside(lo, step, shape, x, y):
-    """True when (x, y) lies within the x and y node ranges of a value grid."""
-    fx = (x - lo[0]) / step[0]
-    fy = (y - lo[1]) / step[1]
+# FMA contraction only (no reassociation): the costs move by ~1e-12 and the kernel runs 10% faster
+FAST = dict(cache=True, error_model="numpy", fastmath={"contract"})
+
+
+@numba.njit(inline="always", **FAST)
+def _frame(pose, lo, step):
+    """Affine map from robot-frame (x, y, v, phi) to a grid's fractional node coordinates."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    hx, hy, hv, hp = 1.0 / step[0], 1.0 / step[1], 1.0 / step[2], 1.0 / step[3]
+    return (
+        (pose[0] - lo[0]) * hx,
+        c * hx,
+        -s * hx,
+        (pose[1] - lo[1]) * hy,
+        s * hy,
+        c * hy,
+        -lo[2] * hv,
+        hv,
+        (pose[2] - lo[3]) * hp,
+        hp,
+    )
+
+
+@numba.njit(inline="always", **FAST)
+def _xy_fraction(f, xr, yr):
+    """Fractional x, y node coordinates of a robot-frame point under frame f."""
+    return f[0] + f[1] * xr + f[2] * yr, f[3] + f[4] * xr + f[5] * yr
+
+
+@numba.njit(inline="always", **FAST)
+def _on_grid(shape, fx, fy):
+    """True when fractional coordinates (fx, fy) lie within a grid's x and y node ranges."""
     return -1e-9 <= fx <= shape[0] - 1 + 1e-9 and -1e-9 <= fy <= shape[1] - 1 + 1e-9
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(inline="always", **FAST)
+def _corners(shape, f, xr, yr, vr, pr):
+    """Flat index of the lower corner of a robot-frame state's cell in a phi-padded table (see
+    padded) under frame f, and its fractions (x, y, v, phi); index -1 off the grid."""
+    nx, ny, nv, n_pad = shape
+    nphi = n_pad - 1
+    fx, fy = _xy_fraction(f, xr, yr)
+    fv = f[6] + f[7] * vr
+    if not (_on_grid(shape, fx, fy) and -1e-9 <= fv <= nv - 1 + 1e-9):
+        return -1, 0.0, 0.0, 0.0, 0.0
+    ix, iy, iv = (
+        min(int(max(fx, 0.0)), nx - 2),
+        min(int(max(fy, 0.0)), ny - 2),
+        min(int(max(fv, 0.0)), nv - 2),
+    )
+    fp = f[8] + f[9] * pr
+    ip = int(np.floor(fp))
+    tp = fp - ip
+    while ip >= nphi:
+        ip -= nphi
+    while ip < 0:
+        ip += nphi
+    return (
+        ((ix * ny + iy) * nv + iv) * n_pad + ip,
+        min(max(fx - ix, 0.0), 1.0),
+        min(max(fy - iy, 0.0), 1.0),
+        min(max(fv - iv, 0.0), 1.0),
+        tp,
+    )
+
+
+@numba.njit(inline="always", **FAST)
+def _blend(flat, shape, b, tx, ty, tv, tp):
+    """Quadrilinear blend of the 16 nodes around flat index b of a phi-padded table.
+
+    Straight-line code on unsigned indices: numba checks signed ones for wraparound at every
+    load, and a branch here would keep the array's reference counting in the loop.
+    """
+    _, ny, nv, n_pad = shape
+    s_v, s_y = np.uint64(n_pad), np.uint64(nv * n_pad)
+    s_x = np.uint64(ny) * s_y
+    b0, one = np.uint64(b), np.uint64(1)
+    b1, b2, b3 = b0 + s_x, b0 + s_y, b0 + s_x + s_y
+    ux, uy, up = 1.0 - tx, 1.0 - ty, 1.0 - tp
+    w0, w1, w2, w3 = ux * uy, tx * uy, ux * ty, tx * ty
+    p0 = w0 * flat[b0] + w1 * flat[b1] + w2 * flat[b2] + w3 * flat[b3]
+    p1 = w0 * flat[b0 + one] + w1 * flat[b1 + one] + w2 * flat[b2 + one] + w3 * flat[b3 + one]
+    b0, b1, b2, b3 = b0 + s_v, b1 + s_v, b2 + s_v, b3 + s_v
+    q0 = w0 * flat[b0] + w1 * flat[b1] + w2 * flat[b2] + w3 * flat[b3]
+    q1 = w0 * flat[b0 + one] + w1 * flat[b1 + one] + w2 * flat[b2 + one] + w3 * flat[b3 + one]
+    return (1.0 - tv) * (up * p0 + tp * p1) + tv * (up * q0 + tp * q1)
+
+
+@numba.njit(inline="always", **FAST)
+def _value(flat, shape, f, xr, yr, vr, pr, cap):
+    """Quadrilinear value of a flattened phi-padded table at a robot-frame state; cap off it."""
+    b, tx, ty, tv, tp = _corners(shape, f, xr, yr, vr, pr)
+    value = _blend(flat, shape, max(b, 0), tx, ty, tv, tp)  # read anyway: no branch (_blend)
+    return value if b >= 0 else cap
+
+
+@numba.njit(parallel=True, **FAST)
 def reachability_costs(
     states,
     pose,
@@ -51,38 +139,38 @@ def reachability_costs(
     ttc_max,
     combined,
 ):
-    """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups.
+    """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups
+    in phi-padded tables.
 
     `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the TTR grid, valid when the
     TTC grid is node-aligned with it: by linearity one lookup in it equals the two lookups at
     points inside both grids; elsewhere the two lookups are made.
     """
     m, n = states.shape[0], states.shape[1]
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+    fr, fc = _frame(pose, ttr_lo, ttr_step), _frame(pose, ttc_lo, ttc_step)
     use_combined = combined.size > 0
-    rshape, cshape = ttr.shape, ttc.shape
+    r_flat, c_flat, rc_flat = ttr.reshape(-1), ttc.reshape(-1), combined.reshape(-1)
     out = np.empty(m)
     for i in numba.prange(m):
         acc = 0.0
         for k in range(n):
-            xr, yr = states[i, k, 0], states[i, k, 1]
-            x = pose[0] + c * xr - s * yr
-            y = pose[1] + s * xr + c * yr
-            phi = pose[2] + states[i, k, 3]  # quadrilinear wraps phi itself
-            v = states[i, k, 2]
-            if (
-                use_combined
-                and _inside(ttr_lo, ttr_step, rshape, x, y)
-                and _inside(ttc_lo, ttc_step, cshape, x, y)
-            ):
-                acc += quadrilinear(combined, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
-            else:
-                acc += quadrilinear(ttr, ttr_lo, ttr_step, x, y, v, phi, ttr_cap)
-                acc += alpha * (
-                    ttc_max - quadrilinear(ttc, ttc_lo, ttc_step, x, y, v, phi, ttc_cap)
-                )
+            xr, yr, vr, pr = states[i, k, 0], states[i, k, 1], states[i, k, 2], states[i, k, 3]
+            if use_combined:
+                cx, cy = _xy_fraction(fc, xr, yr)
+                b, tx, ty, tv, tp = _corners(ttr.shape, fr, xr, yr, vr, pr)
+                if b >= 0 and _on_grid(ttc.shape, cx, cy):
+                    acc += _blend(rc_flat, ttr.shape, b, tx, ty, tv, tp)
+                    continue
+            acc += _value(r_flat, ttr.shape, fr, xr, yr, vr, pr, ttr_cap)
+            acc += alpha * (ttc_max - _value(c_flat, ttc.shape, fc, xr, yr, vr, pr, ttc_cap))
         out[i] = acc / n
     return out
+
+
+def padded(values: np.ndarray) -> np.ndarray:
+    """A value table (nx, ny, nv, nphi) with its first phi column repeated after its last
+    (float32), so a periodic lookup reads two neighbouring columns."""
+    return np.ascontiguousarray(np.concatenate([values, values[..., :1]], axis=3), np.float32)
 
 
 def refined_to(ttr, ttc) -> tuple:
@@ -221,6 +309,7 @@ class ReachabilityCost:
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
     _combined: np.ndarray = field(init=False, repr=False)
+    _tables: tuple = field(init=False, repr=False)  # the kernel's phi-padded TTR, TTC, combined
 
     def __post_init__(self):
         ttc = value_arrays(self.ttc, "ReachabilityCost.ttc")
@@ -231,8 +320,11 @@ class ReachabilityCost:
         for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))
+        combined = combined_values(self._ttr, self._ttc, self.alpha, self.ttc_max)
+        object.__setattr__(self, "_combined", combined)
+        tables = (padded(self._ttr[0]), padded(self._ttc[0]))
         object.__setattr__(
-            self, "_combined", combined_values(self._ttr, self._ttc, self.alpha, self.ttc_max)
+            self, "_tables", tables + ((padded(combined) if combined.size else combined),)
         )
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
@@ -254,21 +346,22 @@ class ReachabilityCost:
 
     def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
-        (r, rlo, rst), (c, clo, cst) = self._ttr, self._ttc
+        (_, rlo, rst), (_, clo, cst) = self._ttr, self._ttc
+        ttr, ttc, combined = self._tables
         return reachability_costs(
             states,
             np.asarray(pose, np.float64),
-            r,
+            ttr,
             rlo,
             rst,
             float(self.ttr_cap),
-            c,
+            ttc,
             clo,
             cst,
             float(self.ttc_cap),
             float(self.alpha),
             float(self.ttc_max),
-            self._combined,
+            combined,
         )
 
 

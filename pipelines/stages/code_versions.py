@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (5, "43b3579c4ca6"),
-    "generate": (4, "3c5cbc6502c8"),
+    "generate": (5, "8b5f911f5056"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (5, "c291abfe6b3f"),
+    "evaluate": (6, "e38ee4b9e11c"),
 }
 
 

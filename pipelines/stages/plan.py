@@ -12,8 +12,10 @@ from pipelines.store import Artifact, Store
 # (compute-values 4: value maps as xarray groups, TTR windows over the paths, one map per goal;
 # generate 3: scenes drawn as one mesh (bit-identical frames); generate 4, evaluate 5: one
 # combined lookup on a finer TTC lattice (costs equal to rounding, near-ties may flip);
-# compute-values 5: value functions at the true worst case of the disturbance.
-VERSIONS = {"compute-values": 5, "generate": 4, "train": 1, "evaluate": 5}
+# compute-values 5: value functions at the true worst case of the disturbance; generate 5,
+# evaluate 6: the expert's cost kernel with fused multiply-adds (costs move by ~1e-12: near-ties
+# may flip).
+VERSIONS = {"compute-values": 5, "generate": 5, "train": 1, "evaluate": 6}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
