@@ -57,9 +57,14 @@ N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
 AT_CAP = -2.0  # _fill_slab's answer when every corner it read is at the cap
 ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
+# No reference counting in the kernels below the parallel drivers (they allocate nothing): numba
+# otherwise counts references to the array arguments at branches and calls of each node update,
+# atomics on counters both threads share; without them the solves take half the time to two
+# thirds, the same values bit for bit
+KERNEL = dict(cache=True, error_model=ERRORS, _nrt=False)
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _cell(q, lo, h, n):
     """Cell index (clamped to the grid) and fraction of coordinate q on an axis of n nodes."""
     f = (q - lo) / h
@@ -67,13 +72,13 @@ def _cell(q, lo, h, n):
     return j, min(max(f - j, 0.0), 1.0)
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _norm(a, b):
     """Length of (a, b)."""
     return np.sqrt(a * a + b * b)
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def clearance_at(clear, lo, step, px, py):
     """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
     nx, ny = clear.shape
@@ -88,7 +93,7 @@ def clearance_at(clear, lo, step, px, py):
     return min(c, box)
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _clearance_gradient(clear, ix, iy, step):
     """Central-difference gradient of the clearance field at a node."""
     nx, ny = clear.shape
@@ -99,7 +104,7 @@ def _clearance_gradient(clear, ix, iy, step):
     return gx, gy
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def goal_hit_fraction(x, y, px, py, gx, gy, r):
     """Smallest t in [0, 1] where segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
     dx, dy, ox, oy = px - x, py - y, x - gx, y - gy
@@ -115,7 +120,7 @@ def goal_hit_fraction(x, y, px, py, gx, gy, r):
     return t if 0.0 <= t <= 1.0 else -1.0
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _ghost_source(free, jx, jy, cx, cy, tx, ty):
     """Cell corner (dx, dy) standing in for obstacle corner (cx, cy): a free edge neighbour, the
     one nearer the foot (tx, ty) first, so a foot on a cell edge reads that edge's corners only."""
@@ -129,7 +134,7 @@ def _ghost_source(free, jx, jy, cx, cy, tx, ty):
     return 1 - cx, 1 - cy
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _corner_weights(free, clear, jx, jy, tx, ty, ghosts, weights):
     """Bilinear weights on the foot cell's free corners (dx + 2 dy) and their slopes in tx, ty
     (weights[4 + c], weights[8 + c]); False if no corner is free.
@@ -173,7 +178,7 @@ def _corner_weights(free, clear, jx, jy, tx, ty, ghosts, weights):
     return True
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _side(j, t, rho, n):
     """The neighbour cell along an axis that a disc of radius rho (cells) around fraction t of
     cell j crosses into: -1 below, +1 above, 0 neither.
@@ -185,7 +190,7 @@ def _side(j, t, rho, n):
     return -1 if t < rho and j >= 1 else (1 if t > 1.0 - rho and j + 2 < n else 0)
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _slope(values, w, jx, jy, kv, jp):
     """Slope of the interpolation with weights' slopes w[0:4] over cell (jx, jy)'s corners."""
     return (
@@ -196,7 +201,7 @@ def _slope(values, w, jx, jy, kv, jp):
     )
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _in_band(values, band, weights, jx, jy, kv, jp, cap):
     """True if a free corner of the foot cell in slab entry kv, jp is a blocked node at the cap."""
     for c in range(4):
@@ -206,7 +211,7 @@ def _in_band(values, band, weights, jx, jy, kv, jp, cap):
     return False
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, e):
     """TTR's slab entry e without its blocked corners at the cap (renormalised), and its slopes;
     returns the node's own weight in it (own: its corner, -1 if none), 0 if it is dropped.
@@ -244,7 +249,7 @@ def _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, 
     return w
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _fill_slab(
     values,
     band,
@@ -338,13 +343,13 @@ def _fill_slab(
     return w_self
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _corner_slope(w, dx, dy):
     """Slope weight w[dx + 2 dy] of corner (dx, dy) of a cell; 0 if the corner is not in it."""
     return w[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
     """The node's own weight in the four slopes (slab[45:49]: +x, -x, +y, -y; m^-1), for a node
     at corner (dx, dy) of the foot's cell."""
@@ -357,7 +362,7 @@ def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
         slab[47 if side_y > 0 else 48] = _corner_slope(weights[32:36], dx, dy - side_y) / step[1]
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _doomed(clear, ix, iy, step, vel, cos, sin, c_foot, par):
     """True if the robot cannot keep off the nearest wall: its speed toward it, the disturbance's
     added, cannot be braked within the foot's clearance, or, slower than the disturbance, it is
@@ -375,13 +380,13 @@ def _doomed(clear, ix, iy, step, vel, cos, sin, c_foot, par):
     return vel <= par[D_XY] and c < par[D_XY] * turn
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _row_weight(r, k, f):
     """Weight of slab row/column r in a linear interpolation between k and k + 1 at fraction f."""
     return 1.0 - f if r == k else (f if r == k + 1 else 0.0)
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _rise(plus, minus, d_plus, d_minus):
     """Largest rate of increase along an axis, moving up (slope plus) or down (slope minus), and
     its derivative in the node's own value (given the slopes' d_plus, d_minus)."""
@@ -390,7 +395,7 @@ def _rise(plus, minus, d_plus, d_minus):
     return -minus, -d_minus
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _phi_rows(slab, m, fp, n):
     """The slab's value and its n slopes at phi column m + fp, per v row, into slab[49:64]."""
     for q in range(n):
@@ -399,13 +404,13 @@ def _phi_rows(slab, m, fp, n):
             slab[49 + 3 * q + k] = (1.0 - fp) * slab[e] + fp * slab[e + 1]
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _v_row(slab, q, k, fv):
     """Row q of _phi_rows at v row k + fv."""
     return (1.0 - fv) * slab[49 + 3 * q + k] + fv * slab[50 + 3 * q + k]
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _calm_game(slab, w_self, k_self, tab, iv, ttc):
     """_game without an xy disturbance."""
     tau = tab[iv, T_TAU]
@@ -429,7 +434,7 @@ def _calm_game(slab, w_self, k_self, tab, iv, ttc):
     return best
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
     """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
 
@@ -475,7 +480,7 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
     return best
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
     """Hit time (TTC) or cap (TTR) if the step leaves free space when the disturbance moves its
     foot by r (m) toward the nearest wall; -1 if it stays free.
@@ -493,7 +498,7 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
     return t * tau
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
     """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space when the
     disturbance moves its points toward the wall, from r0 (m) at its start to r1 at its end."""
@@ -506,7 +511,7 @@ def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
     return False
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _lattice_step(
     values,
     free,
@@ -587,7 +592,7 @@ def _lattice_step(
     return rest / (1.0 - w_self) if w_self < 1.0 - 1e-9 else cap
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
     """Lattice step c: tau, displacement at tau / 2 and at tau before the xy disturbance, and the
     v, phi nodes it lands on.
@@ -635,7 +640,7 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
     )
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _lattice_steps(
     values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, weights, best
 ):
@@ -687,7 +692,7 @@ def _lattice_steps(
     return best
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def update_node(
     values, band, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights
 ):
@@ -808,7 +813,7 @@ def blocked_band(shape, clear, room, lo, step, par, tab, heads):
     return band
 
 
-@numba.njit(cache=True, inline="always", error_model=ERRORS)
+@numba.njit(inline="always", **KERNEL)
 def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
     """True if any column within r columns (on each axis) changed last iteration or in this one."""
     nx, ny = dirty_prev.shape
@@ -819,7 +824,7 @@ def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
     return False
 
 
-@numba.njit(cache=True, error_model=ERRORS)
+@numba.njit(**KERNEL)
 def _sweep_quadrant(
     values,
     active,
@@ -840,6 +845,8 @@ def _sweep_quadrant(
     dirty_prev,
     dirty_cur,
     lock_eps,
+    slab,
+    weights,
 ):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
@@ -847,8 +854,6 @@ def _sweep_quadrant(
     """
     nx, ny, nv, _ = values.shape
     reach = int(par[REACH])
-    slab = np.empty(64)
-    weights = np.empty(36)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -923,6 +928,7 @@ def sweep(
     (dirty_cur[q]), the result does not depend on thread timing.
     """
     changes = np.zeros(4)
+    scratch = np.empty((4, 100))  # per quadrant: the slab (64) and the corner weights (36)
     for phase in range(2):
         for j in numba.prange(2):
             q = PHASES[phase, j]
@@ -946,5 +952,7 @@ def sweep(
                 dirty_prev,
                 dirty_cur[q],
                 lock_eps,
+                scratch[q, :64],
+                scratch[q, 64:],
             )
     return changes.max()

@@ -49,7 +49,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (5, "43b3579c4ca6"),
+    "compute-values": (5, "97ac870b52c3"),
     "generate": (5, "8b5f911f5056"),
     "train": (1, "07d5e7d8a113"),
     "evaluate": (6, "e38ee4b9e11c"),
