@@ -25,10 +25,11 @@ def agent_colors(doc: Mapping) -> dict[str, tuple]:
 
 
 def _save(fig, path) -> Path:
-    """Write the figure as PNG and close it."""
+    """Write the figure as PNG and close it (cropped to its content unless a layout engine
+    already fits it: the crop draws the figure twice)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
+    fig.savefig(path, dpi=120, bbox_inches=None if fig.get_layout_engine() else "tight")
     plt.close(fig)
     return path
 

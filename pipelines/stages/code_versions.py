@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (5, "97ac870b52c3"),
-    "generate": (5, "8b5f911f5056"),
+    "generate": (5, "731f7a4d173a"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "e38ee4b9e11c"),
+    "evaluate": (6, "3393ba554c8e"),
 }
 
 

@@ -123,6 +123,7 @@ class Renderer:
         self._camera = self._scene.add(camera, pose=camera_pose(spec, 0.0, 0.0, 0.0))
         self._all_meshes = {node: 255 for node in self._scene.mesh_nodes}
         self._gl = pyrender.OffscreenRenderer(spec.width, spec.height)
+        _read_colour_only(self._gl._renderer)
         Renderer._live += 1
 
     def _render(self, x: float, y: float, phi: float, flags, seg_node_map=None):
@@ -161,6 +162,33 @@ class Renderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _read_colour_only(renderer: pyrender.Renderer) -> None:
+    """Make a pyrender renderer read back only the colour of a colour frame.
+
+    pyrender reads and linearises the depth buffer after every frame, wanted or not: on the
+    software rasteriser that is over a third of a frame's time. The colour path is pyrender's own
+    (multisample blit, RGB read, rows flipped), so the frames are the same bytes.
+    """
+    from OpenGL import GL
+
+    read_both = renderer._read_main_framebuffer
+
+    def read(scene, flags):
+        if flags & (pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.RGBA):
+            return read_both(scene, flags)
+        width, height = renderer._main_fb_dims
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, renderer._main_fb_ms)
+        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, renderer._main_fb)
+        GL.glBlitFramebuffer(
+            0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR
+        )
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, renderer._main_fb)
+        buf = GL.glReadPixels(0, 0, width, height, GL.GL_RGB, GL.GL_UNSIGNED_BYTE)
+        return np.flip(np.frombuffer(buf, np.uint8).reshape(height, width, 3), axis=0), None
+
+    renderer._read_main_framebuffer = read
 
 
 def _delete_keeping_display(gl: pyrender.OffscreenRenderer) -> None:
