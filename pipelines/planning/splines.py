@@ -37,25 +37,40 @@ def _coefficients(v0, xg, yg, tg, horizon):
 
 
 @numba.njit(cache=True, inline="always")
-def _evaluate(co, s, horizon):
-    """(x, y, v, phi, w, a) of the spline with coefficients co at normalised time s."""
+def _path(co, s, horizon):
+    """Path parameter p, its first two time derivatives and the path's first two derivatives
+    in p (x', y', x'', y'') at normalised time s."""
     ax, bx, cx, ay, by, ap, bp, cp = co
     p = ((ap * s + bp) * s + cp) * s
     pt = ((3.0 * ap * s + 2.0 * bp) * s + cp) / horizon
     ptt = (6.0 * ap * s + 2.0 * bp) / (horizon * horizon)
-    x = ((ax * p + bx) * p + cx) * p
-    y = (ay * p + by) * p * p
     xp = (3.0 * ax * p + 2.0 * bx) * p + cx
     yp = (3.0 * ay * p + 2.0 * by) * p
-    xpp = 6.0 * ax * p + 2.0 * bx
-    ypp = 6.0 * ay * p + 2.0 * by
+    return p, pt, ptt, xp, yp, 6.0 * ax * p + 2.0 * bx, 6.0 * ay * p + 2.0 * by
+
+
+@numba.njit(cache=True, inline="always")
+def _rates(co, s, horizon):
+    """(v, w, a) of the spline with coefficients co at normalised time s."""
+    _, pt, ptt, xp, yp, xpp, ypp = _path(co, s, horizon)
     sp = np.hypot(xp, yp)
     if sp < 1e-12:  # a cusp: the heading is undefined and the turn rate unbounded
-        return x, y, 0.0, 0.0, np.inf, np.inf
+        return 0.0, np.inf, np.inf
     v = sp * pt
     w = (xp * ypp - yp * xpp) / (sp * sp) * pt
     a = (xp * xpp + yp * ypp) / sp * pt * pt + sp * ptt
-    return x, y, v, np.arctan2(yp, xp), w, a
+    return v, w, a
+
+
+@numba.njit(cache=True, inline="always")
+def _evaluate(co, s, horizon):
+    """(x, y, v, phi, w, a) of the spline with coefficients co at normalised time s."""
+    ax, bx, cx, ay, by, _, _, _ = co
+    p, _, _, xp, yp, _, _ = _path(co, s, horizon)
+    x = ((ax * p + bx) * p + cx) * p
+    y = (ay * p + by) * p * p
+    v, w, a = _rates(co, s, horizon)
+    return x, y, v, np.arctan2(yp, xp) if np.hypot(xp, yp) >= 1e-12 else 0.0, w, a
 
 
 @numba.njit(cache=True, parallel=True)
@@ -87,17 +102,19 @@ def candidate_bank(v0, points, horizon, n_steps, steps, v_max, w_max, a_max):
     """
     n = points.shape[0]
     feasible = np.empty(n, dtype=np.bool_)
-    out = np.empty((n, steps.shape[0], 4), dtype=np.float32)
+    out = np.zeros((n, steps.shape[0], 4), dtype=np.float32)  # zero where infeasible
     tol = FEASIBILITY_TOL
     for i in numba.prange(n):
         co = _coefficients(v0, points[i, 0], points[i, 1], points[i, 2], horizon)
         ok = True
         for j in range(2 * n_steps + 1):
-            _, _, v, _, w, a = _evaluate(co, j / (2.0 * n_steps), horizon)
+            v, w, a = _rates(co, j / (2.0 * n_steps), horizon)
             if v < -tol or v > v_max + tol or abs(w) > w_max + tol or abs(a) > a_max + tol:
                 ok = False
                 break
         feasible[i] = ok
+        if not ok:
+            continue
         for j in range(steps.shape[0]):
             x, y, v, phi, _, _ = _evaluate(co, steps[j] / n_steps, horizon)
             out[i, j, 0] = x

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (5, "97ac870b52c3"),
-    "generate": (5, "731f7a4d173a"),
+    "generate": (5, "3d4ddedaeafe"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "3393ba554c8e"),
+    "evaluate": (6, "d69d523841cf"),
 }
 
 
