@@ -14,7 +14,6 @@ from scipy import ndimage
 
 from pipelines.config import ValuesConfig
 from pipelines.dynamics import wrap_angle
-from pipelines.interpolation import bilinear
 
 VALUE_CAP = ValuesConfig.cap  # TTC_max, and TTR where the goal is unreachable (s)
 GOAL_TOLERANCE_M = 1e-6
@@ -234,14 +233,34 @@ def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
     return (r + alpha * (ttc_max - sub)).astype(np.float32)
 
 
+@numba.njit(cache=True, inline="always")
+def _map_cell(shape, x0, y0, res, x, y):
+    """Lower-left cell (iy, ix) and fractions (ty, tx) of (x, y) on a cell-centred map grid,
+    as interpolation.bilinear finds them; iy = -1 off the map."""
+    ny, nx = shape[1], shape[2]
+    fx = (x - x0) / res - 0.5
+    fy = (y - y0) / res - 0.5
+    if fx < -0.5 or fy < -0.5 or fx > nx - 0.5 or fy > ny - 0.5:
+        return -1, 0, 0.0, 0.0
+    ix = min(max(int(np.floor(fx)), 0), nx - 2)
+    iy = min(max(int(np.floor(fy)), 0), ny - 2)
+    return iy, ix, min(max(fy - iy, 0.0), 1.0), min(max(fx - ix, 0.0), 1.0)
+
+
+@numba.njit(cache=True, inline="always")
+def _map_value(fields, f, iy, ix, ty, tx):
+    """interpolation.bilinear's value of field f at a cell and fractions (straight-line code:
+    a branch would keep the array's reference counting in the caller's loop)."""
+    return (1 - ty) * ((1 - tx) * fields[f, iy, ix] + tx * fields[f, iy, ix + 1]) + ty * (
+        (1 - tx) * fields[f, iy + 1, ix] + tx * fields[f, iy + 1, ix + 1]
+    )
+
+
 @numba.njit(cache=True, parallel=True)
 def heuristic_costs(
     states,
     pose,
-    sdist,
-    geo,
-    dir_x,
-    dir_y,
+    fields,
     x0,
     y0,
     res,
@@ -252,17 +271,26 @@ def heuristic_costs(
     goal_weight,
     angle_weight,
 ):
-    """Mean over steps of (max(0, margin - d_obs) / scale)^3 + wg d_goal^2 + wa |phi - phi_goal|."""
+    """Mean over steps of (max(0, margin - d_obs) / scale)^3 + wg d_goal^2 + wa |phi - phi_goal|.
+
+    fields (4, ny, nx) are the map's signed distance, geodesic distance and descent direction
+    (x, y) on one cell-centred grid: one cell lookup serves the four.
+    """
     m, n = states.shape[0], states.shape[1]
     out = np.empty(m)
     for i in numba.prange(m):
         acc = 0.0
         for k in range(n):
             x, y, phi = _to_world(pose, states[i, k, 0], states[i, k, 1], states[i, k, 3])
-            d_obs = bilinear(sdist, x0, y0, res, x, y, sdist_out)
-            d_goal = bilinear(geo, x0, y0, res, x, y, geo_out)
-            gx = bilinear(dir_x, x0, y0, res, x, y, 0.0)
-            gy = bilinear(dir_y, x0, y0, res, x, y, 0.0)
+            iy, ix, ty, tx = _map_cell(fields.shape, x0, y0, res, x, y)
+            inside, iy = iy >= 0, max(iy, 0)  # read anyway: no branch (_map_value)
+            d_obs, d_goal = (
+                _map_value(fields, 0, iy, ix, ty, tx),
+                _map_value(fields, 1, iy, ix, ty, tx),
+            )
+            gx, gy = _map_value(fields, 2, iy, ix, ty, tx), _map_value(fields, 3, iy, ix, ty, tx)
+            if not inside:
+                d_obs, d_goal, gx, gy = sdist_out, geo_out, 0.0, 0.0
             intrusion = max(0.0, margin - d_obs) / obstacle_scale
             heading_error = abs(wrap_angle(phi - np.arctan2(gy, gx)))
             acc += intrusion**3 + goal_weight * d_goal**2 + angle_weight * heading_error
@@ -386,7 +414,8 @@ class HeuristicCost:
 
     def __post_init__(self):
         object.__setattr__(self, "goal_xy", (float(self.goal_xy[0]), float(self.goal_xy[1])))
-        object.__setattr__(self, "_fields", goal_fields(self.map, self.goal_xy))
+        sdist, geo, dx, dy, geo_out = goal_fields(self.map, self.goal_xy)
+        object.__setattr__(self, "_fields", (np.stack([sdist, geo, dx, dy]), geo_out))
 
     def with_goal(self, goal_xy, ttr=None) -> HeuristicCost:
         """The same cost for another goal (ttr is ignored; accepted for a common signature)."""
@@ -400,15 +429,12 @@ class HeuristicCost:
 
     def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
-        sdist, geo, dx, dy, geo_out = self._fields
+        fields, geo_out = self._fields
         m = self.map
         return heuristic_costs(
             states,
             np.asarray(pose, np.float64),
-            sdist,
-            geo,
-            dx,
-            dy,
+            fields,
             float(m.origin[0]),
             float(m.origin[1]),
             float(m.resolution),

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (5, "97ac870b52c3"),
-    "generate": (5, "3d4ddedaeafe"),
+    "generate": (5, "1d7458c888e9"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "d69d523841cf"),
+    "evaluate": (6, "031e13b85fe6"),
 }
 
 
