@@ -174,7 +174,7 @@ def main():
                     f"{label}, stride {stride}, v0 {v0:.1f} ({n} feasible candidates): "
                     f"replan min {t_min:.1f} ms, median {t_med:.1f} ms"
                 )
-        same, worst = same_choices(c, Expert(c), rng)
+        same, worst = same_choices(c, Expert(c), np.random.default_rng(1))  # rng kept for the study
         print(
             f"{label}: the reference scoring's waypoint (two generic quadrilinear lookups a state) "
             f"chosen from {same}/40 random states, largest cost difference {worst:.1e} relative"

@@ -512,6 +512,12 @@ def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
 
 
 @numba.njit(inline="always", **KERNEL)
+def _dot4(w, o, a, b, c, d):
+    """w[o:o + 4] dotted with (a, b, c, d), in that order."""
+    return w[o] * a + w[o + 1] * b + w[o + 2] * c + w[o + 3] * d
+
+
+@numba.njit(inline="always", **KERNEL)
 def _lattice_step(
     values,
     free,
@@ -545,7 +551,8 @@ def _lattice_step(
     slope, toward the wall in the path check, away from the goal (the goal disc shrinks by r).
     The node's own weight is solved for, as in _game. The goal is checked only where the step
     can reach it (near_goal), walls only beyond `room` (m) from the node. A step that cannot beat
-    `bound` (its time is at least tau plus its lowest corner) returns the cap unchecked.
+    `bound` (its time before the disturbance's push is already there) returns unchecked, at
+    least `bound`.
     """
     cap = par[CAP]
     r = tau * par[D_XY]
@@ -567,25 +574,32 @@ def _lattice_step(
     v01, v11 = values[jx, jy + 1, jv, jp], values[jx + 1, jy + 1, jv, jp]
     if tau + min(min(v00, v10), min(v01, v11)) >= bound:
         return cap
-    if span > 0.0 and span * span > far:  # all four corners free: plain bilinear weights
+    near_wall = not (span > 0.0 and span * span > far)
+    if not near_wall:  # all four corners free: plain bilinear weights
         w = ((1.0 - tx) * (1.0 - ty), tx * (1.0 - ty), (1.0 - tx) * ty, tx * ty)
-        sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
-        sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) / step[1]
+    elif not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
+        return cap
     else:
-        if _path_blocked(clear, lo, step, x, y, mx, my, 0.0, 0.5 * r) or _path_blocked(
-            clear, lo, step, mx, my, px, py, 0.5 * r, r
-        ):
-            return cap
-        if not _corner_weights(free, clear, jx, jy, tx, ty, False, weights):
-            return cap
         w = (weights[0], weights[1], weights[2], weights[3])
-        sx = (weights[4] * v00 + weights[5] * v10 + weights[6] * v01 + weights[7] * v11) / step[0]
-        sy = (weights[8] * v00 + weights[9] * v10 + weights[10] * v01 + weights[11] * v11) / step[1]
     rest = tau + w[0] * v00 + w[1] * v10 + w[2] * v01 + w[3] * v11
-    if r > 0.0:
-        rest += r * _norm(sx, sy)
     dx, dy = ix - jx, iy - jy
-    if jv != iv or jp != ip or not (0 <= dx <= 1 and 0 <= dy <= 1):
+    own = jv == iv and jp == ip and 0 <= dx <= 1 and 0 <= dy <= 1
+    if rest >= bound and not own:  # the disturbance only adds, a blocked path is the cap
+        return rest
+    if near_wall and (
+        _path_blocked(clear, lo, step, x, y, mx, my, 0.0, 0.5 * r)
+        or _path_blocked(clear, lo, step, mx, my, px, py, 0.5 * r, r)
+    ):
+        return cap
+    if r > 0.0:
+        if near_wall:
+            sx = _dot4(weights, 4, v00, v10, v01, v11) / step[0]
+            sy = _dot4(weights, 8, v00, v10, v01, v11) / step[1]
+        else:
+            sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
+            sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) / step[1]
+        rest += r * _norm(sx, sy)
+    if not own:
         return rest
     w_self = w[dx + 2 * dy]
     rest -= w_self * values[ix, iy, iv, ip]
