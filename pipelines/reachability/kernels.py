@@ -828,13 +828,16 @@ def blocked_band(shape, clear, room, lo, step, par, tab, heads):
 
 
 @numba.njit(inline="always", **KERNEL)
-def _near_dirty(dirty_prev, dirty_cur, ix, iy, r):
-    """True if any column within r columns (on each axis) changed last iteration or in this one."""
-    nx, ny = dirty_prev.shape
+def _near_dirty(dirty_prev, dirty_cur, ix, iy, iv, r):
+    """True if a v row an update of row iv reads (its slab's three, and iv +- 1), within r
+    columns on each axis, changed last iteration or in this one."""
+    nx, ny, nv = dirty_prev.shape
+    bv = min(max(iv - 1, 0), nv - 3)
     for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
         for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
-            if dirty_prev[a, b] or dirty_cur[a, b]:
-                return True
+            for k in range(min(bv, max(iv - 1, 0)), max(bv + 3, min(iv + 2, nv))):
+                if dirty_prev[a, b, k] or dirty_cur[a, b, k]:
+                    return True
     return False
 
 
@@ -864,7 +867,8 @@ def _sweep_quadrant(
 ):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
-    Columns whose 3 x 3 neighbourhood has not changed are skipped: their update would not change.
+    A column's v row is skipped when no row it reads (within reach) changed by more than
+    lock_eps: its update would not change by more either.
     """
     nx, ny, nv, _ = values.shape
     reach = int(par[REACH])
@@ -873,11 +877,13 @@ def _sweep_quadrant(
         ix = a if sx > 0 else nx - 1 - a
         for b in range(ny):
             iy = b if sy > 0 else ny - 1 - b
-            if not active[ix, iy] or not _near_dirty(dirty_prev, dirty_cur, ix, iy, reach):
+            if not active[ix, iy]:
                 continue
-            col = 0.0
             for c in range(nv):
                 iv = nv - 1 - c if reverse else c
+                if not _near_dirty(dirty_prev, dirty_cur, ix, iy, iv, reach):
+                    continue
+                row = 0.0
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
                     old = values[ix, iy, iv, ip]
@@ -903,10 +909,10 @@ def _sweep_quadrant(
                     if par[DOWN] > 0.0:
                         new = min(new, old)
                     values[ix, iy, iv, ip] = new
-                    col = max(col, abs(new - old))
-            if col > lock_eps:
-                dirty_cur[ix, iy] = True
-            change = max(change, col)
+                    row = max(row, abs(new - old))
+                if row > lock_eps:
+                    dirty_cur[ix, iy, iv] = True
+                change = max(change, row)
     return change
 
 

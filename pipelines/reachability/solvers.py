@@ -200,7 +200,7 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
     heads = heading_table(grid, tab)
     par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
-    dirty_prev = np.ones(grid.shape[:2], bool)
+    dirty_prev = np.ones(grid.shape[:3], bool)  # per x, y, v row: changed last iteration
     start = time.perf_counter()
     band = (
         kernels.blocked_band(grid.shape, clear, room, lo, step, par, tab, heads)
@@ -214,7 +214,7 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
         # depend on the sweep order), until FREE_TTC_ITERATIONS, when the last few oscillating
         # nodes are held to settle
         par[kernels.DOWN] = par[kernels.MODE] == kernels.TTR or it >= FREE_TTC_ITERATIONS
-        dirty_cur = np.zeros((4,) + grid.shape[:2], bool)
+        dirty_cur = np.zeros((4,) + grid.shape[:3], bool)
         change = kernels.sweep(
             values,
             active,

@@ -49,7 +49,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (5, "5715fc25c4e1"),
+    "compute-values": (6, "e45a05088b43"),
     "generate": (5, "1d7458c888e9"),
     "train": (1, "07d5e7d8a113"),
     "evaluate": (6, "031e13b85fe6"),
