@@ -81,12 +81,37 @@ def reference_costs(states, pose, ttr, ttr_lo, ttr_step, ttc, ttc_lo, ttc_step, 
     return out
 
 
-def same_choices(cost, expert, rng, n_states=40) -> tuple[int, float]:
-    """How often the expert's scoring picks the reference's waypoint from random states, and
-    the largest cost difference (relative to the cost)."""
+def reference_args(cost) -> list:
+    """The value arrays, origins and spacings reference_costs reads."""
     args = []
     for vf in (cost.ttr, cost.ttc):
         args += [vf.values, np.asarray(vf.grid.lo, float), np.asarray(vf.grid.spacing, float)]
+    return args
+
+
+def scoring_times(cost, expert, repeats=20) -> tuple[float, float]:
+    """Min ms to score the 12,353 candidates from rest: the expert's kernel, the reference."""
+    states, pose = expert.candidates(0.0).states, np.array([6.0, 5.0, 0.3])
+    args = reference_args(cost)
+    out = []
+    for f in (
+        lambda: cost.evaluate(states, pose),
+        lambda: reference_costs(states, pose, *args, cost.alpha, cost.ttc_max),
+    ):
+        f()
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            f()
+            times.append(time.perf_counter() - t0)
+        out.append(1e3 * min(times))
+    return out[0], out[1]
+
+
+def same_choices(cost, expert, rng, n_states=40) -> tuple[int, float]:
+    """How often the expert's scoring picks the reference's waypoint from random states, and
+    the largest cost difference (relative to the cost)."""
+    args = reference_args(cost)
     same, worst = 0, 0.0
     for _ in range(n_states):
         v0 = rng.uniform(0, 0.6)
@@ -175,9 +200,11 @@ def main():
                     f"replan min {t_min:.1f} ms, median {t_med:.1f} ms"
                 )
         same, worst = same_choices(c, Expert(c), np.random.default_rng(1))  # rng kept for the study
+        ours, ref = scoring_times(c, Expert(c))
         print(
             f"{label}: the reference scoring's waypoint (two generic quadrilinear lookups a state) "
-            f"chosen from {same}/40 random states, largest cost difference {worst:.1e} relative"
+            f"chosen from {same}/40 random states, largest cost difference {worst:.1e} relative; "
+            f"scoring from rest {ours:.1f} ms, the reference {ref:.1f} ms ({ref / ours:.1f}x)"
         )
     heuristic = HeuristicCost(building(rng), goal)
     for stride in (1, 4):

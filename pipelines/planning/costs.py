@@ -334,26 +334,22 @@ class ReachabilityCost:
     ttr_cap: float | None = None  # None: the TTR map's cap
     ttc_cap: float | None = None
     goal_xy: tuple[float, float] | None = None
+    # what the kernel reads: (phi-padded table, lo, spacing) per map, and the padded combined
+    # table (empty when the grids are not aligned)
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
     _combined: np.ndarray = field(init=False, repr=False)
-    _tables: tuple = field(init=False, repr=False)  # the kernel's phi-padded TTR, TTC, combined
 
     def __post_init__(self):
         ttc = value_arrays(self.ttc, "ReachabilityCost.ttc")
-        object.__setattr__(self, "_ttc", ttc)
-        object.__setattr__(
-            self, "_ttr", refined_to(value_arrays(self.ttr, "ReachabilityCost.ttr"), ttc)
-        )
+        ttr = refined_to(value_arrays(self.ttr, "ReachabilityCost.ttr"), ttc)
         for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))
-        combined = combined_values(self._ttr, self._ttc, self.alpha, self.ttc_max)
-        object.__setattr__(self, "_combined", combined)
-        tables = (padded(self._ttr[0]), padded(self._ttc[0]))
-        object.__setattr__(
-            self, "_tables", tables + ((padded(combined) if combined.size else combined),)
-        )
+        combined = combined_values(ttr, ttc, self.alpha, self.ttc_max)
+        object.__setattr__(self, "_ttr", (padded(ttr[0]),) + ttr[1:])
+        object.__setattr__(self, "_ttc", (padded(ttc[0]),) + ttc[1:])
+        object.__setattr__(self, "_combined", padded(combined) if combined.size else combined)
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
         """The same cost with the TTR solved for another goal (and that map's cap)."""
@@ -374,8 +370,7 @@ class ReachabilityCost:
 
     def evaluate(self, states: np.ndarray, pose: np.ndarray) -> np.ndarray:
         """Cost (M,) of robot-frame candidates (M, S, 4) for a robot at world pose (x, y, phi)."""
-        (_, rlo, rst), (_, clo, cst) = self._ttr, self._ttc
-        ttr, ttc, combined = self._tables
+        (ttr, rlo, rst), (ttc, clo, cst) = self._ttr, self._ttc
         return reachability_costs(
             states,
             np.asarray(pose, np.float64),
@@ -389,7 +384,7 @@ class ReachabilityCost:
             float(self.ttc_cap),
             float(self.alpha),
             float(self.ttc_max),
-            combined,
+            self._combined,
         )
 
 

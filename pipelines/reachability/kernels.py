@@ -59,8 +59,8 @@ AT_CAP = -2.0  # _fill_slab's answer when every corner it read is at the cap
 ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
 # No reference counting in the kernels below the parallel drivers (they allocate nothing): numba
 # otherwise counts references to the array arguments at branches and calls of each node update,
-# atomics on counters both threads share; without them the solves take half the time to two
-# thirds, the same values bit for bit
+# atomics on counters both threads share; without them the solves took 0.5x to 1.0x the time
+# (most on a contended machine), the same values bit for bit
 KERNEL = dict(cache=True, error_model=ERRORS, _nrt=False)
 
 

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (6, "e45a05088b43"),
-    "generate": (5, "1d7458c888e9"),
+    "generate": (5, "bd0ada3b291c"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "031e13b85fe6"),
+    "evaluate": (6, "e243e7643d37"),
 }
 
 

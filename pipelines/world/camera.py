@@ -168,7 +168,7 @@ def _read_colour_only(renderer: pyrender.Renderer) -> None:
     """Make a pyrender renderer read back only the colour of a colour frame.
 
     pyrender reads and linearises the depth buffer after every frame, wanted or not: on the
-    software rasteriser that is over a third of a frame's time. The colour path is pyrender's own
+    software rasteriser about a sixth of a frame's time. The colour path is pyrender's own
     (multisample blit, RGB read, rows flipped), so the frames are the same bytes.
     """
     from OpenGL import GL

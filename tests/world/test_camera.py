@@ -227,3 +227,14 @@ def test_a_rebuilt_renderer_gives_bit_identical_frames():
         frames.append(np.stack([renderer.render(*p) for p in poses]))
         renderer.close()
     assert np.array_equal(frames[0], frames[1])
+
+
+def test_colour_frames_read_back_alone_are_pyrenders_own_bytes(room):
+    # the colour-only readback skips pyrender's depth read; its RGBA path is pyrender's own code
+    import pyrender
+
+    flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
+    with Renderer(extrude(room), SPEC) as renderer:
+        for pose in POSES:
+            rgba, depth = renderer._render(*pose, flags)
+            assert depth is not None and np.array_equal(renderer.render(*pose), rgba[..., :3])
