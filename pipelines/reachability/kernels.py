@@ -279,13 +279,14 @@ def _fill_slab(
     edges; the worst case may lie on either side, and a foot on an edge has both). The node
     itself is always a corner of the foot's cell; its own term is left out of the value (so the
     update can solve for itself, its weight returned), not out of the slopes; -1 when no corner
-    is free.
+    is free. Also returned: whether a slope was taken from a neighbour cell (else the slopes
+    toward -x and -y are those toward +x and +y).
     """
     nx, ny, _, nphi = values.shape
     jx, tx = _cell(px, lo[0], step[0], nx)
     jy, ty = _cell(py, lo[1], step[1], ny)
     if not _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
-        return -1.0
+        return -1.0, False
     # the neighbour cells' weights (12:24 along x, 24:36 along y), where the disc reaches them
     side_x, side_y = _side(jx, tx, r / step[0], nx), _side(jy, ty, r / step[1], ny)
     if side_x != 0 and not _corner_weights(
@@ -336,11 +337,11 @@ def _fill_slab(
                 out = _slope(values, weights[32:36], jx, jy + side_y, kv, jp) / step[1]
                 slab[(27 if side_y > 0 else 36) + e] = out
     if lowest >= cap and not doomed:
-        return AT_CAP
+        return AT_CAP, False
     if not own_done:
         _own_slopes(dx, dy, side_x, side_y, step, weights, slab)
     slab[(iv - bv) * 3 + 1] -= w_self * values[ix, iy, iv, ip]
-    return w_self
+    return w_self, side_x != 0 or side_y != 0
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -396,9 +397,12 @@ def _rise(plus, minus, d_plus, d_minus):
 
 
 @numba.njit(inline="always", **KERNEL)
-def _phi_rows(slab, m, fp, n):
-    """The slab's value and its n slopes at phi column m + fp, per v row, into slab[49:64]."""
-    for q in range(n):
+def _phi_rows(slab, m, fp, sided):
+    """The slab's value and its slopes at phi column m + fp, per v row, into slab[49:64] (not
+    the slopes toward -x, -y unless sided)."""
+    for q in range(5):
+        if not sided and (q == 2 or q == 4):
+            continue
         for k in range(3):
             e = 9 * q + 3 * k + m
             slab[49 + 3 * q + k] = (1.0 - fp) * slab[e] + fp * slab[e + 1]
@@ -435,14 +439,15 @@ def _calm_game(slab, w_self, k_self, tab, iv, ttc):
 
 
 @numba.njit(**KERNEL)
-def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
+def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self, sided):
     """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
 
     Each control meets its own worst xy disturbance of length r (m): the foot moved by r up its
     value's slopes (TTR), down them (TTC); exact for the linear part of the interpolation. Each
     candidate is solved for the node's own value V, which enters the interpolation (weight
     w_self own) and the slopes (linearised about v_self): V = tau + rest + w_self own V +
-    r |rise(V)|. A candidate that cannot leave its node (no solution) is no candidate.
+    r |rise(V)|. A candidate that cannot leave its node (no solution) is no candidate. Unless
+    sided (see _fill_slab), the slopes toward -x, -y are those toward +x, +y.
     """
     if r <= 0.0:
         return _calm_game(slab, w_self, k_self, tab, iv, ttc)
@@ -453,23 +458,16 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self):
         m = int(tab[iv, T_MW + wi])
         fp = tab[iv, T_FW + wi]
         w_phi = _row_weight(1, m, fp)
-        _phi_rows(slab, m, fp, 5)
+        _phi_rows(slab, m, fp, sided)
         for ai in range(3):
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             own = w_phi * _row_weight(k_self, k, fv)  # the candidate's weight on the node's entry
-            rise_x, d_x = _rise(
-                sign * _v_row(slab, 1, k, fv),
-                sign * _v_row(slab, 2, k, fv),
-                sign * own * slab[45],
-                sign * own * slab[46],
-            )
-            rise_y, d_y = _rise(
-                sign * _v_row(slab, 3, k, fv),
-                sign * _v_row(slab, 4, k, fv),
-                sign * own * slab[47],
-                sign * own * slab[48],
-            )
+            plus_x, plus_y = sign * _v_row(slab, 1, k, fv), sign * _v_row(slab, 3, k, fv)
+            minus_x = sign * _v_row(slab, 2, k, fv) if sided else plus_x
+            minus_y = sign * _v_row(slab, 4, k, fv) if sided else plus_y
+            rise_x, d_x = _rise(plus_x, minus_x, sign * own * slab[45], sign * own * slab[46])
+            rise_y, d_y = _rise(plus_y, minus_y, sign * own * slab[47], sign * own * slab[48])
             rise = _norm(rise_x, rise_y)
             q = min(sign * r * (rise_x * d_x + rise_y * d_y) / rise, 0.0) if rise > 0.0 else 0.0
             denominator = 1.0 - w_self * own - q
@@ -747,9 +745,9 @@ def update_node(
                 clear, ix, iy, step, vel, heads[ip, H_COS], heads[ip, H_SIN], c_foot, par
             )
     bv = int(tab[iv, T_BV])
-    w_self = -1.0
+    w_self, sided = -1.0, False
     if short:
-        w_self = _fill_slab(
+        w_self, sided = _fill_slab(
             values,
             band,
             free,
@@ -774,7 +772,8 @@ def update_node(
     if w_self >= 0.0:
         # ghost corners (TTC) can extrapolate below zero: a time is never negative
         best = min(
-            cap, max(_game(slab, w_self, iv - bv, tab, iv, ttc, r, values[ix, iy, iv, ip]), 0.0)
+            cap,
+            max(_game(slab, w_self, iv - bv, tab, iv, ttc, r, values[ix, iy, iv, ip], sided), 0.0),
         )
     elif ttc and w_self != AT_CAP:
         return tau
@@ -945,11 +944,15 @@ def sweep(
 
     An update reads headings at most one slice away, so two quadrants with no common boundary
     run in parallel without reading each other's slices; with a change map per quadrant
-    (dirty_cur[q]), the result does not depend on thread timing.
+    (dirty_cur[q]), the result does not depend on thread timing. The second phase's row skipping
+    also sees the first phase's changes (an update reads the neighbouring quadrants' slices).
     """
     changes = np.zeros(4)
     scratch = np.empty((4, 100))  # per quadrant: the slab (64) and the corner weights (36)
+    seen = dirty_prev.copy()  # the second phase also sees the first one's changes
     for phase in range(2):
+        if phase == 1:
+            seen |= dirty_cur[PHASES[0, 0]] | dirty_cur[PHASES[0, 1]]
         for j in numba.prange(2):
             q = PHASES[phase, j]
             changes[q] = _sweep_quadrant(
@@ -969,7 +972,7 @@ def sweep(
                 signs[q, 0],
                 signs[q, 1],
                 reverse,
-                dirty_prev,
+                seen,
                 dirty_cur[q],
                 lock_eps,
                 scratch[q, :64],

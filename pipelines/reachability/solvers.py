@@ -194,13 +194,29 @@ def _room(grid: StateGrid, clear: np.ndarray) -> np.ndarray:
     return np.minimum(clear, box)
 
 
+def _first_dirty(grid, values, room, par) -> np.ndarray:
+    """The x, y, v rows the first sweep starts from: those holding a value below the cap and the
+    nodes whose update can give one from a field at the cap (within reach of the goal, TTR; in
+    the wall checks' zone, TTC). Elsewhere an update reads only the cap and gives it back, so
+    the sweep reaches those nodes only as values below the cap spread to them."""
+    rows = (values < par[kernels.CAP]).any(axis=3)
+    xs, ys = grid.xy_nodes()
+    h = max(grid.spacing[0], grid.spacing[1])
+    if par[kernels.MODE] == kernels.TTR:
+        near = np.hypot(xs - par[kernels.GOAL_X], ys - par[kernels.GOAL_Y])
+        seeds = near <= par[kernels.GOAL_R] + (par[kernels.REACH] + 1.0) * h
+    else:
+        seeds = room <= 3.0 * h + 1e-9  # update_node's wall checks
+    return rows | seeds[:, :, None]
+
+
 def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     """Sweep until the max change is at most tol; returns the stats dict."""
     slices, counts, signs = _quadrants(grid)
     lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
     heads = heading_table(grid, tab)
     par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
-    dirty_prev = np.ones(grid.shape[:3], bool)  # per x, y, v row: changed last iteration
+    dirty_prev = _first_dirty(grid, values, room, par)  # per x, y, v row: changed last iteration
     start = time.perf_counter()
     band = (
         kernels.blocked_band(grid.shape, clear, room, lo, step, par, tab, heads)

@@ -49,7 +49,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (6, "e45a05088b43"),
+    "compute-values": (7, "e236c30dacac"),
     "generate": (5, "bd0ada3b291c"),
     "train": (1, "07d5e7d8a113"),
     "evaluate": (6, "e243e7643d37"),

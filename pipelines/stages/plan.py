@@ -15,8 +15,9 @@ from pipelines.store import Artifact, Store
 # compute-values 5: value functions at the true worst case of the disturbance; generate 5,
 # evaluate 6: the expert's cost kernel with fused multiply-adds (costs move by ~1e-12: near-ties
 # may flip); compute-values 6: sweeps skip the v rows (not whole columns) whose inputs are
-# unchanged (values move by under the 0.01 s tolerance).
-VERSIONS = {"compute-values": 6, "generate": 5, "train": 1, "evaluate": 6}
+# unchanged (values move by under the 0.01 s tolerance); compute-values 7: a sweep's second
+# phase sees the first phase's changes (values move by under 0.005 s).
+VERSIONS = {"compute-values": 7, "generate": 5, "train": 1, "evaluate": 6}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
