@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (7, "e236c30dacac"),
-    "generate": (5, "bd0ada3b291c"),
+    "generate": (5, "849946703f30"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "e243e7643d37"),
+    "evaluate": (6, "0a2f30bcdbf6"),
 }
 
 

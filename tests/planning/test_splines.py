@@ -69,6 +69,18 @@ def test_turn_rate_filter_drops_sharp_turns():
     assert list(cs.index) == [0, 1] == [i for i in range(4) if np.abs(w[i]).max() <= 1.1]
 
 
+def test_feasible_set_is_the_splines_whose_profiles_keep_every_limit():
+    # the bank's multiplied-out test against the profiles' own v, w, a at every step and half step
+    pts, limits, tol = WaypointGrid.default().points, CarLimits(), 1e-6
+    for v0 in (0.0, 0.26, 0.6):
+        states, w, a = spline_profiles(v0, pts, T, 2 * K)
+        v = states[:, :, 2]
+        keep = (v >= -tol) & (v <= limits.v_max + tol)
+        keep &= (np.abs(w) <= limits.w_max + tol) & (np.abs(a) <= limits.a_max + tol)
+        cs = build_candidates(v0, pts, limits, T, K, 4)
+        assert np.array_equal(cs.index, np.flatnonzero(keep.all(axis=1)))
+
+
 def test_feasible_count_from_standstill_is_near_the_papers_10_5k():
     cs = build_candidates(0.0, WaypointGrid.default().points, CarLimits(), T, K, 4)
     print(f"feasible from standstill: {len(cs)} of 21483")
