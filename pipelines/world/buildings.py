@@ -7,15 +7,17 @@ import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from pipelines.config import check_name
-from pipelines.world.mesh import default_up_axis, load_mesh_building
 from pipelines.world.occupancy import MapError, OccupancyMap
 from pipelines.world.procedural import ProceduralSpec, procedural_map
 from pipelines.world.rosmap import load_rosmap, read_metadata
+
+if TYPE_CHECKING:  # trimesh (0.4 s to import) only where a mesh is loaded or drawn
+    import trimesh
 
 FINGERPRINT_VERSION = 1  # bump when a loader's output changes for the same inputs
 SOURCES = ("procedural", "rosmap", "mesh")
@@ -69,6 +71,8 @@ def load_building(entry: dict, base_dir) -> Building:
     options = {k: entry[k] for k in MESH_OPTIONS if k in entry}
     if "band" in options:
         options["band"] = tuple(options["band"])
+    from pipelines.world.mesh import load_mesh_building
+
     omap, scene = load_mesh_building(path, name=name, **options)
     return Building(omap.name, omap, kind, mesh=scene)
 
@@ -101,6 +105,8 @@ def building_fingerprint(entry: dict, base_dir) -> str:
     if kind == "procedural":
         described["procedural"] = dataclasses.asdict(procedural_spec(entry))
     if kind == "mesh":  # what an entry without up_axis means follows the loader
+        from pipelines.world.mesh import default_up_axis
+
         described.setdefault("up_axis", default_up_axis(entry["mesh"]))
     digest.update(json.dumps(described, sort_keys=True, default=str).encode())
     if kind != "procedural":
