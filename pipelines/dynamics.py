@@ -87,8 +87,24 @@ def step(state, v_cmd, w_cmd, dt, v_max, w_max, a_max):
 
 @numba.njit(cache=True)
 def wrap_angle(a):
-    """Wrap an angle to [-pi, pi)."""
+    """Wrap an angle (or an array of them) to [-pi, pi)."""
     return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True, inline="always")
+def wrap_scalar(a):
+    """wrap_angle of one angle, bit for bit, for hot loops: a float's % is a call to fmod, and
+    within two turns of the range one addition or subtraction of 2 pi gives the same result
+    (exact there, by Sterbenz's lemma, or rounded as % rounds)."""
+    turn = 2.0 * np.pi
+    x = a + np.pi
+    if 0.0 <= x < turn:
+        return x - np.pi
+    if turn <= x < 2.0 * turn:
+        return (x - turn) - np.pi
+    if -turn <= x < 0.0:
+        return (x + turn) - np.pi
+    return x % turn - np.pi
 
 
 @numba.njit(cache=True)

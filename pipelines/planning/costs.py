@@ -13,17 +13,17 @@ import numpy as np
 from scipy import ndimage
 
 from pipelines.config import ValuesConfig
-from pipelines.dynamics import wrap_angle
+from pipelines.dynamics import wrap_scalar
 
 VALUE_CAP = ValuesConfig.cap  # TTC_max, and TTR where the goal is unreachable (s)
 GOAL_TOLERANCE_M = 1e-6
 
 
 @numba.njit(cache=True, inline="always")
-def _to_world(pose, xr, yr, phr):
-    """A robot-frame point (xr, yr, phr) in the world frame of a robot at pose (x, y, phi)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    return pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, wrap_angle(pose[2] + phr)
+def _to_world(pose, c, s, xr, yr, phr):
+    """A robot-frame point (xr, yr, phr) in the world frame of a robot at pose (x, y, phi),
+    c, s = cos phi, sin phi."""
+    return pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, wrap_scalar(pose[2] + phr)
 
 
 # FMA contraction only (no reassociation): the costs move by ~1e-12 and the kernel runs 10% faster
@@ -277,11 +277,12 @@ def heuristic_costs(
     (x, y) on one cell-centred grid: one cell lookup serves the four.
     """
     m, n = states.shape[0], states.shape[1]
+    c, s = np.cos(pose[2]), np.sin(pose[2])  # once: the loop's stores might alias pose
     out = np.empty(m)
     for i in numba.prange(m):
         acc = 0.0
         for k in range(n):
-            x, y, phi = _to_world(pose, states[i, k, 0], states[i, k, 1], states[i, k, 3])
+            x, y, phi = _to_world(pose, c, s, states[i, k, 0], states[i, k, 1], states[i, k, 3])
             iy, ix, ty, tx = _map_cell(fields.shape, x0, y0, res, x, y)
             inside, iy = iy >= 0, max(iy, 0)  # read anyway: no branch (_map_value)
             d_obs, d_goal = (
@@ -292,7 +293,7 @@ def heuristic_costs(
             if not inside:
                 d_obs, d_goal, gx, gy = sdist_out, geo_out, 0.0, 0.0
             intrusion = max(0.0, margin - d_obs) / obstacle_scale
-            heading_error = abs(wrap_angle(phi - np.arctan2(gy, gx)))
+            heading_error = abs(wrap_scalar(phi - np.arctan2(gy, gx)))
             acc += intrusion**3 + goal_weight * d_goal**2 + angle_weight * heading_error
         out[i] = acc / n
     return out

@@ -49,10 +49,10 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (7, "e236c30dacac"),
-    "generate": (5, "849946703f30"),
+    "compute-values": (7, "34a6de971087"),
+    "generate": (5, "430893f19ec0"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "0a2f30bcdbf6"),
+    "evaluate": (6, "9542e6dbd2c8"),
 }
 
 
