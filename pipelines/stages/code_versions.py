@@ -52,7 +52,7 @@ REVIEWED = {
     "compute-values": (7, "34a6de971087"),
     "generate": (5, "430893f19ec0"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (6, "9542e6dbd2c8"),
+    "evaluate": (7, "3237498cdb7a"),
 }
 
 

@@ -17,7 +17,7 @@ from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_jso
 EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
-CHUNK = 10  # tasks per unit
+CHUNK = 3  # tasks per unit: an agent whose episodes are slow still spreads over the workers
 
 
 def run(session, force: bool = False, replot: bool = False):
