@@ -149,3 +149,15 @@ def test_stats_say_whether_the_sweeps_converged(open_grid, open_ttr):
     free = np.ones(open_grid.shape[:2], bool)
     cut = solve_ttr(open_grid, free, GOAL, RADIUS, max_iterations=1)
     assert cut.stats["iterations"] == 1 and not cut.stats["converged"]
+
+
+def test_first_sweep_from_the_rows_that_can_change_gives_the_same_values(monkeypatch):
+    # an update that reads only the cap gives it back, so starting the first sweep from the
+    # rows below the cap and the goal's and walls' neighbourhoods changes nothing, bit for bit
+    from pipelines.reachability import solve_ttc, solvers
+
+    grid, free, _ = _door_world()
+    seeded = solve_ttr(grid, free, (2.0, 1.0), 0.3).values, solve_ttc(grid, free).values
+    monkeypatch.setattr(solvers, "_first_dirty", lambda g, *a: np.ones(g.shape[:3], bool))
+    everywhere = solve_ttr(grid, free, (2.0, 1.0), 0.3).values, solve_ttc(grid, free).values
+    assert all(np.array_equal(a, b) for a, b in zip(seeded, everywhere))
