@@ -62,6 +62,13 @@ def _on_grid(shape, fx, fy):
 
 
 @numba.njit(inline="always", **FAST)
+def _covers(shape, f, xr, yr):
+    """True when a grid (under frame f) covers a robot-frame point's x, y."""
+    fx, fy = _xy_fraction(f, xr, yr)
+    return _on_grid(shape, fx, fy)
+
+
+@numba.njit(inline="always", **FAST)
 def _corners(shape, f, xr, yr, vr, pr):
     """Flat index of the lower corner of a robot-frame state's cell in a phi-padded table (see
     padded) under frame f, and its fractions (x, y, v, phi); index -1 off the grid."""
@@ -137,13 +144,15 @@ def reachability_costs(
     alpha,
     ttc_max,
     combined,
+    combined_inside,
 ):
     """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups
     in phi-padded tables.
 
     `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the TTR grid, valid when the
     TTC grid is node-aligned with it: by linearity one lookup in it equals the two lookups at
-    points inside both grids; elsewhere the two lookups are made.
+    points inside both grids; elsewhere the two lookups are made. `combined_inside`: the TTR
+    grid lies inside the TTC grid (the pipeline's windows do), so no point needs the TTC check.
     """
     m, n = states.shape[0], states.shape[1]
     fr, fc = _frame(pose, ttr_lo, ttr_step), _frame(pose, ttc_lo, ttc_step)
@@ -155,9 +164,8 @@ def reachability_costs(
         for k in range(n):
             xr, yr, vr, pr = states[i, k, 0], states[i, k, 1], states[i, k, 2], states[i, k, 3]
             if use_combined:
-                cx, cy = _xy_fraction(fc, xr, yr)
                 b, tx, ty, tv, tp = _corners(ttr.shape, fr, xr, yr, vr, pr)
-                if b >= 0 and _on_grid(ttc.shape, cx, cy):
+                if b >= 0 and (combined_inside or _covers(ttc.shape, fc, xr, yr)):
                     acc += _blend(rc_flat, ttr.shape, b, tx, ty, tv, tp)
                     continue
             acc += _value(r_flat, ttr.shape, fr, xr, yr, vr, pr, ttr_cap)
@@ -336,10 +344,11 @@ class ReachabilityCost:
     ttc_cap: float | None = None
     goal_xy: tuple[float, float] | None = None
     # what the kernel reads: (phi-padded table, lo, spacing) per map, and the padded combined
-    # table (empty when the grids are not aligned)
+    # table (empty when the grids are not aligned) with whether it covers the whole TTR grid
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
     _combined: np.ndarray = field(init=False, repr=False)
+    _combined_inside: bool = field(init=False, repr=False)
 
     def __post_init__(self):
         ttc = value_arrays(self.ttc, "ReachabilityCost.ttc")
@@ -351,6 +360,10 @@ class ReachabilityCost:
         object.__setattr__(self, "_ttr", (padded(ttr[0]),) + ttr[1:])
         object.__setattr__(self, "_ttc", (padded(ttc[0]),) + ttc[1:])
         object.__setattr__(self, "_combined", padded(combined) if combined.size else combined)
+        # NaN marks the TTR nodes outside the TTC grid (combined_values)
+        object.__setattr__(
+            self, "_combined_inside", bool(combined.size and np.isfinite(combined).all())
+        )
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
         """The same cost with the TTR solved for another goal (and that map's cap)."""
@@ -386,6 +399,7 @@ class ReachabilityCost:
             float(self.alpha),
             float(self.ttc_max),
             self._combined,
+            self._combined_inside,
         )
 
 

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (7, "34a6de971087"),
-    "generate": (5, "430893f19ec0"),
+    "generate": (5, "931116a8f4a6"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (7, "3237498cdb7a"),
+    "evaluate": (7, "34a016e9d03d"),
 }
 
 

@@ -67,6 +67,18 @@ def test_reachability_cost_matches_hand_values(ttc_offset, ttc_res, one_lookup, 
     assert np.allclose(got, want, rtol=1e-5, atol=1e-3)
 
 
+def test_one_lookup_checks_the_ttc_grid_where_the_ttr_window_leaves_it(make_value_map):
+    # TTC aligned but only from x = 1 m: there the TTR window's points read the TTC cap (100)
+    ttc = make_value_map(ttc_fn, 61, 41, res=0.1, x0=1.0, y0=-0.5)
+    cost = ReachabilityCost(make_value_map(ttr_fn, 31, 21), ttc)
+    assert cost._combined.size > 0 and not cost._combined_inside
+    world = np.array([[0.5, 1.0, 0.2, 5 * DPHI], [2.0, 1.2, 0.4, 3 * DPHI]])
+    pose = np.array([0.3, 0.2, 0.0])
+    got = cost.evaluate(robot_frame(world, pose)[:, None], pose)
+    inside_ttc = ttr_fn(*world[1]) + 30.0 * (100.0 - ttc_fn(*world[1]))
+    assert np.allclose(got, [ttr_fn(*world[0]), inside_ttc], rtol=1e-5, atol=1e-3)
+
+
 def test_reachability_cost_is_the_cap_outside_both_grids(make_value_map):
     cost = ReachabilityCost(make_value_map(ttr_fn, 5, 5), make_value_map(ttc_fn, 5, 5))
     states = np.array([[[10.0, 10.0, 0.2, 0.0]]], np.float32)
