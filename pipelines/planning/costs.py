@@ -344,7 +344,7 @@ class ReachabilityCost:
     ttc_cap: float | None = None
     goal_xy: tuple[float, float] | None = None
     # what the kernel reads: (phi-padded table, lo, spacing) per map, and the padded combined
-    # table (empty when the grids are not aligned) with whether it covers the whole TTR grid
+    # table (empty when the grids are not aligned) and whether it covers the whole TTR grid
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
     _combined: np.ndarray = field(init=False, repr=False)
