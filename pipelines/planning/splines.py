@@ -50,9 +50,9 @@ def _path(co, s, horizon):
 
 
 @numba.njit(cache=True, inline="always")
-def _rates(co, s, horizon):
-    """(v, w, a) of the spline with coefficients co at normalised time s."""
-    _, pt, ptt, xp, yp, xpp, ypp = _path(co, s, horizon)
+def _rates(path):
+    """(v, w, a) of the spline from _path's values at a time."""
+    _, pt, ptt, xp, yp, xpp, ypp = path
     sp = np.hypot(xp, yp)
     if sp < 1e-12:  # a cusp: the heading is undefined and the turn rate unbounded
         return 0.0, np.inf, np.inf
@@ -83,10 +83,11 @@ def _within_limits(co, s, horizon, v_max, w_max, a_max):
 def _evaluate(co, s, horizon):
     """(x, y, v, phi, w, a) of the spline with coefficients co at normalised time s."""
     ax, bx, cx, ay, by, _, _, _ = co
-    p, _, _, xp, yp, _, _ = _path(co, s, horizon)
+    path = _path(co, s, horizon)
+    p, xp, yp = path[0], path[3], path[4]
     x = ((ax * p + bx) * p + cx) * p
     y = (ay * p + by) * p * p
-    v, w, a = _rates(co, s, horizon)
+    v, w, a = _rates(path)
     return x, y, v, np.arctan2(yp, xp) if np.hypot(xp, yp) >= 1e-12 else 0.0, w, a
 
 

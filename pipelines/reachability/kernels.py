@@ -56,6 +56,7 @@ H_COS, H_SIN, H_ARC, H_MIX, N_HEAD = 0, 1, 2, 18, 34
 N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
 AT_CAP = -2.0  # _fill_slab's answer when every corner it read is at the cap
+WALL_ZONE_CELLS = 3.0  # nodes nearer a wall or the grid edge (cells) check their short step
 ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
 # No reference counting in the kernels below the parallel drivers (they allocate nothing): numba
 # otherwise counts references to the array arguments at branches and calls of each node update,
@@ -731,9 +732,8 @@ def update_node(
             return t * tau
     short = True
     doomed = False
-    if room[ix, iy] <= 3.0 * max(
-        step[0], step[1]
-    ):  # no short step from farther can leave free space
+    # no short step from farther can leave free space
+    if room[ix, iy] <= WALL_ZONE_CELLS * max(step[0], step[1]):
         hit = _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r)
         if hit >= 0.0:
             if ttc:
@@ -809,7 +809,7 @@ def blocked_band(shape, clear, room, lo, step, par, tab, heads):
     band = np.zeros(shape, np.bool_)
     for ix in numba.prange(nx):
         for iy in range(ny):
-            if room[ix, iy] > 3.0 * max(step[0], step[1]):
+            if room[ix, iy] > WALL_ZONE_CELLS * max(step[0], step[1]):
                 continue
             x, y = lo[0] + ix * step[0], lo[1] + iy * step[1]
             for iv in range(nv):

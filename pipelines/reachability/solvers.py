@@ -206,7 +206,7 @@ def _first_dirty(grid, values, room, par) -> np.ndarray:
         near = np.hypot(xs - par[kernels.GOAL_X], ys - par[kernels.GOAL_Y])
         seeds = near <= par[kernels.GOAL_R] + (par[kernels.REACH] + 1.0) * h
     else:
-        seeds = room <= 3.0 * h + 1e-9  # update_node's wall checks
+        seeds = room <= kernels.WALL_ZONE_CELLS * h + 1e-9  # update_node's wall checks
     return rows | seeds[:, :, None]
 
 

@@ -49,10 +49,10 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (7, "34a6de971087"),
-    "generate": (5, "931116a8f4a6"),
+    "compute-values": (7, "48b53bb35f9a"),
+    "generate": (5, "597593d63dab"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (7, "34a016e9d03d"),
+    "evaluate": (7, "9f16c33db710"),
 }
 
 
