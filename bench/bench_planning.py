@@ -1,7 +1,7 @@
 """Bench the MPC expert: one replan on one core with the full candidate grid on paper-size maps.
 
-Prints the replan time (target <= 30 ms) and how much scoring candidates on a time-subsampled
-horizon (cost stride) changes the chosen waypoint against scoring every step.
+Prints the replan time (target <= 8 ms, the maps aligned or not) and how much scoring candidates
+on a time-subsampled horizon (cost stride) changes the chosen waypoint against scoring every step.
 """
 
 from __future__ import annotations
@@ -179,15 +179,23 @@ def main():
     rng = np.random.default_rng(0)
     ttr = SimpleNamespace(values=smooth_random(rng, 60.0, 0.0), grid=GRID)
     ttc = SimpleNamespace(values=smooth_random(rng, 60.0, 40.0), grid=GRID)
-    shifted = SimpleNamespace(
-        lo=GRID.lo + np.array([0.05, 0.05, 0, 0]), spacing=GRID.spacing, shape=SHAPE
-    )
-    ttc_misaligned = SimpleNamespace(values=ttc.values, grid=shifted)
+
+    def ttc_shifted(dx):
+        grid = SimpleNamespace(lo=GRID.lo + [dx, dx, 0, 0], spacing=GRID.spacing, shape=SHAPE)
+        return SimpleNamespace(values=ttc.values, grid=grid)
+
     goal = (9.0, 5.0)
     print(f"value maps {SHAPE}, float32; one numba thread")
     for label, c in (
         ("aligned TTR/TTC grids (one combined lookup)", ReachabilityCost(ttr, ttc)),
-        ("misaligned grids (two lookups)", ReachabilityCost(ttr, ttc_misaligned)),
+        (
+            "grids offset by half a cell (one lookup on their union lattice, 0.05 m)",
+            ReachabilityCost(ttr, ttc_shifted(0.05)),
+        ),
+        (
+            "grids offset by 0.037 m (one lookup on their union lattice, uneven)",
+            ReachabilityCost(ttr, ttc_shifted(0.037)),
+        ),
     ):
         for stride in (1, 4):
             expert = Expert(c, cost_stride=stride)

@@ -14,9 +14,11 @@ from scipy import ndimage
 
 from pipelines.config import ValuesConfig
 from pipelines.dynamics import wrap_scalar
+from pipelines.planning.lattice import UnionAxis, summed_table, union_cell
 
 VALUE_CAP = ValuesConfig.cap  # TTC_max, and TTR where the goal is unreachable (s)
 GOAL_TOLERANCE_M = 1e-6
+NO_AXIS = UnionAxis(np.zeros(2), np.zeros(2), np.zeros((1, 3), np.int64), 1.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @numba.njit(cache=True, inline="always")
@@ -62,27 +64,12 @@ def _on_grid(shape, fx, fy):
 
 
 @numba.njit(inline="always", **FAST)
-def _covers(shape, f, xr, yr):
-    """True when a grid (under frame f) covers a robot-frame point's x, y."""
-    fx, fy = _xy_fraction(f, xr, yr)
-    return _on_grid(shape, fx, fy)
-
-
-@numba.njit(inline="always", **FAST)
-def _corners(shape, f, xr, yr, vr, pr):
-    """Flat index of the lower corner of a robot-frame state's cell in a phi-padded table (see
-    padded) under frame f, and its fractions (x, y, v, phi); index -1 off the grid."""
-    nx, ny, nv, n_pad = shape
-    nphi = n_pad - 1
-    fx, fy = _xy_fraction(f, xr, yr)
+def _v_phi(shape, f, vr, pr):
+    """Whether a robot-frame state's v lies on a phi-padded table's v range under frame f, and
+    its v cell, v fraction, phi column and phi fraction."""
+    nv, nphi = shape[2], shape[3] - 1
     fv = f[6] + f[7] * vr
-    if not (_on_grid(shape, fx, fy) and -1e-9 <= fv <= nv - 1 + 1e-9):
-        return -1, 0.0, 0.0, 0.0, 0.0
-    ix, iy, iv = (
-        min(int(max(fx, 0.0)), nx - 2),
-        min(int(max(fy, 0.0)), ny - 2),
-        min(int(max(fv, 0.0)), nv - 2),
-    )
+    iv = min(int(max(fv, 0.0)), nv - 2)
     fp = f[8] + f[9] * pr
     ip = int(np.floor(fp))
     tp = fp - ip
@@ -90,13 +77,40 @@ def _corners(shape, f, xr, yr, vr, pr):
         ip -= nphi
     while ip < 0:
         ip += nphi
+    return -1e-9 <= fv <= nv - 1 + 1e-9, iv, min(max(fv - iv, 0.0), 1.0), ip, tp
+
+
+@numba.njit(inline="always", **FAST)
+def _corners(shape, f, xr, yr, vr, pr):
+    """Flat index of the lower corner of a robot-frame state's cell in a phi-padded table (see
+    padded) under frame f, and its fractions (x, y, v, phi); index -1 off the grid."""
+    nx, ny, nv, n_pad = shape
+    fx, fy = _xy_fraction(f, xr, yr)
+    v_ok, iv, tv, ip, tp = _v_phi(shape, f, vr, pr)
+    if not (_on_grid(shape, fx, fy) and v_ok):
+        return -1, 0.0, 0.0, 0.0, 0.0
+    ix, iy = min(int(max(fx, 0.0)), nx - 2), min(int(max(fy, 0.0)), ny - 2)
     return (
         ((ix * ny + iy) * nv + iv) * n_pad + ip,
         min(max(fx - ix, 0.0), 1.0),
         min(max(fy - iy, 0.0), 1.0),
-        min(max(fv - iv, 0.0), 1.0),
+        tv,
         tp,
     )
+
+
+@numba.njit(inline="always", **FAST)
+def _union_corners(shape, f, ux, uy, xr, yr, vr, pr):
+    """_corners for a table on a union lattice (axes ux, uy) under the first map's frame f."""
+    _, ny, nv, n_pad = shape
+    fx, fy = _xy_fraction(f, xr, yr)
+    v_ok, iv, tv, ip, tp = _v_phi(shape, f, vr, pr)
+    x_ok = ux.first - 1e-9 <= fx <= ux.last + 1e-9
+    if not (x_ok and uy.first - 1e-9 <= fy <= uy.last + 1e-9 and v_ok):
+        return -1, 0.0, 0.0, 0.0, 0.0
+    ix, tx = union_cell(ux, fx)
+    iy, ty = union_cell(uy, fy)
+    return ((ix * ny + iy) * nv + iv) * n_pad + ip, tx, ty, tv, tp
 
 
 @numba.njit(inline="always", **FAST)
@@ -144,15 +158,15 @@ def reachability_costs(
     alpha,
     ttc_max,
     combined,
-    combined_inside,
+    ux,
+    uy,
 ):
     """Mean over steps of TTR(z) + alpha (ttc_max - TTC(z)) per candidate, quadrilinear lookups
     in phi-padded tables.
 
-    `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the TTR grid, valid when the
-    TTC grid is node-aligned with it: by linearity one lookup in it equals the two lookups at
-    points inside both grids; elsewhere the two lookups are made. `combined_inside`: the TTR
-    grid lies inside the TTC grid (the pipeline's windows do), so no point needs the TTC check.
+    `combined` (empty when unused) is TTR + alpha (ttc_max - TTC) on the grids' union lattice
+    (axes ux, uy; see lattice): one lookup in it equals the two lookups at points inside it;
+    elsewhere the two lookups are made.
     """
     m, n = states.shape[0], states.shape[1]
     fr, fc = _frame(pose, ttr_lo, ttr_step), _frame(pose, ttc_lo, ttc_step)
@@ -164,9 +178,9 @@ def reachability_costs(
         for k in range(n):
             xr, yr, vr, pr = states[i, k, 0], states[i, k, 1], states[i, k, 2], states[i, k, 3]
             if use_combined:
-                b, tx, ty, tv, tp = _corners(ttr.shape, fr, xr, yr, vr, pr)
-                if b >= 0 and (combined_inside or _covers(ttc.shape, fc, xr, yr)):
-                    acc += _blend(rc_flat, ttr.shape, b, tx, ty, tv, tp)
+                b, tx, ty, tv, tp = _union_corners(combined.shape, fr, ux, uy, xr, yr, vr, pr)
+                if b >= 0:
+                    acc += _blend(rc_flat, combined.shape, b, tx, ty, tv, tp)
                     continue
             acc += _value(r_flat, ttr.shape, fr, xr, yr, vr, pr, ttr_cap)
             acc += alpha * (ttc_max - _value(c_flat, ttc.shape, fc, xr, yr, vr, pr, ttc_cap))
@@ -178,67 +192,6 @@ def padded(values: np.ndarray) -> np.ndarray:
     """A value table (nx, ny, nv, nphi) with its first phi column repeated after its last
     (float32), so a periodic lookup reads two neighbouring columns."""
     return np.ascontiguousarray(np.concatenate([values, values[..., :1]], axis=3), np.float32)
-
-
-def refined_to(ttr, ttc) -> tuple:
-    """The TTR arrays on the TTC's finer x, y lattice when that spacing divides the TTR's by a
-    whole factor and the TTR's nodes lie on it; else unchanged.
-
-    Exact: bilinear interpolation in x, y of the refined nodes equals that of the coarse ones
-    (a bilinear patch restricted to a sub-cell is bilinear), so the kernel's lookups agree, and
-    combined_values then finds the grids aligned (one lookup per state instead of two).
-    """
-    (r, rlo, rst), (_, tlo, tst) = ttr, ttc
-    k = rst[:2] / tst[:2]
-    off = (rlo[:2] - tlo[:2]) / tst[:2]
-    if not (
-        np.allclose(k, np.round(k), atol=1e-6)
-        and np.all(np.round(k) > 1)
-        and np.allclose(off, np.round(off), atol=1e-6)
-        and np.allclose(rst[2:], tst[2:], rtol=0, atol=1e-9)
-    ):
-        return ttr
-    for axis, factor in enumerate(np.round(k).astype(int)):
-        r = _refine_axis(r, axis, factor)
-    return np.ascontiguousarray(r, np.float32), rlo, np.concatenate([tst[:2], rst[2:]])
-
-
-def _refine_axis(values: np.ndarray, axis: int, factor: int) -> np.ndarray:
-    """Linear interpolation to `factor` times the nodes along one axis (ends kept)."""
-    v = np.moveaxis(values.astype(np.float64), axis, 0)
-    t = np.arange(factor)[:, None] / factor  # (factor, 1): offsets within a coarse cell
-    lo, hi = v[:-1], v[1:]
-    inner = lo[:, None] * (1 - t.reshape((1, factor) + (1,) * (v.ndim - 1))) + hi[
-        :, None
-    ] * t.reshape((1, factor) + (1,) * (v.ndim - 1))
-    out = np.concatenate([inner.reshape((-1,) + v.shape[1:]), v[-1:]])
-    return np.moveaxis(out, 0, axis)
-
-
-def combined_values(ttr, ttc, alpha: float, ttc_max: float) -> np.ndarray:
-    """TTR + alpha (ttc_max - TTC) on the TTR grid (float32) when the grids are node-aligned.
-
-    Aligned means equal spacing, equal speed and heading axes, and x, y origins a whole number
-    of cells apart; otherwise (or with no overlap) an empty array: the kernel then looks both up.
-    """
-    (r, rlo, rst), (t, tlo, tst) = ttr, ttc
-    off = (rlo[:2] - tlo[:2]) / rst[:2]
-    aligned = (
-        np.allclose(rst, tst, rtol=0, atol=1e-9)
-        and np.allclose(rlo[2:], tlo[2:], atol=1e-9)
-        and r.shape[2:] == t.shape[2:]
-        and np.allclose(off, np.round(off), atol=1e-6)
-    )
-    if not aligned:
-        return np.empty((0, 0, 0, 0), np.float32)
-    ox, oy = (int(o) for o in np.round(off))
-    sub = np.full(r.shape, np.nan, np.float64)  # nodes outside the TTC grid are never used
-    xs = slice(max(0, -ox), min(r.shape[0], t.shape[0] - ox))
-    ys = slice(max(0, -oy), min(r.shape[1], t.shape[1] - oy))
-    if xs.start >= xs.stop or ys.start >= ys.stop:
-        return np.empty((0, 0, 0, 0), np.float32)
-    sub[xs, ys] = t[xs.start + ox : xs.stop + ox, ys.start + oy : ys.stop + oy]
-    return (r + alpha * (ttc_max - sub)).astype(np.float32)
 
 
 @numba.njit(cache=True, inline="always")
@@ -343,27 +296,24 @@ class ReachabilityCost:
     ttr_cap: float | None = None  # None: the TTR map's cap
     ttc_cap: float | None = None
     goal_xy: tuple[float, float] | None = None
-    # what the kernel reads: (phi-padded table, lo, spacing) per map, and the padded combined
-    # table (empty when the grids are not aligned) and whether it covers the whole TTR grid
+    # what the kernel reads: (phi-padded table, lo, spacing) for each map, and (phi-padded
+    # table, x axis, y axis) of their sum on the union lattice (an empty table when none)
     _ttr: tuple = field(init=False, repr=False)
     _ttc: tuple = field(init=False, repr=False)
-    _combined: np.ndarray = field(init=False, repr=False)
-    _combined_inside: bool = field(init=False, repr=False)
+    _combined: tuple = field(init=False, repr=False)
 
     def __post_init__(self):
+        ttr = value_arrays(self.ttr, "ReachabilityCost.ttr")
         ttc = value_arrays(self.ttc, "ReachabilityCost.ttc")
-        ttr = refined_to(value_arrays(self.ttr, "ReachabilityCost.ttr"), ttc)
         for name, source in (("ttr_cap", self.ttr), ("ttc_cap", self.ttc), ("ttc_max", self.ttc)):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, float(getattr(source, "cap", VALUE_CAP)))
-        combined = combined_values(ttr, ttc, self.alpha, self.ttc_max)
+        summed = summed_table(ttr, ttc, 1.0, -self.alpha, self.alpha * self.ttc_max)
+        if summed is None:
+            summed = (np.empty((0, 0, 0, 0)), NO_AXIS, NO_AXIS)
         object.__setattr__(self, "_ttr", (padded(ttr[0]),) + ttr[1:])
         object.__setattr__(self, "_ttc", (padded(ttc[0]),) + ttc[1:])
-        object.__setattr__(self, "_combined", padded(combined) if combined.size else combined)
-        # NaN marks the TTR nodes outside the TTC grid (combined_values)
-        object.__setattr__(
-            self, "_combined_inside", bool(combined.size and np.isfinite(combined).all())
-        )
+        object.__setattr__(self, "_combined", summed)
 
     def with_goal(self, goal_xy, ttr) -> ReachabilityCost:
         """The same cost with the TTR solved for another goal (and that map's cap)."""
@@ -398,8 +348,7 @@ class ReachabilityCost:
             float(self.ttc_cap),
             float(self.alpha),
             float(self.ttc_max),
-            self._combined,
-            self._combined_inside,
+            *self._combined,
         )
 
 

@@ -50,9 +50,9 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (7, "48b53bb35f9a"),
-    "generate": (5, "597593d63dab"),
+    "generate": (6, "52ddf107d324"),
     "train": (1, "07d5e7d8a113"),
-    "evaluate": (7, "9f16c33db710"),
+    "evaluate": (8, "54b49a05d8b8"),
 }
 
 

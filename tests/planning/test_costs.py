@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from pipelines.interpolation import quadrilinear
 from pipelines.planning.costs import HeuristicCost, ReachabilityCost
 from pipelines.world.occupancy import OccupancyMap
 
@@ -34,26 +35,38 @@ def robot_frame(world_pts, pose):
 
 
 @pytest.mark.parametrize(
-    "ttc_offset, ttc_res, one_lookup",
+    "ttc_offset, ttc_res, ttc_dv, one_lookup",
     [
-        ((0.0, 0.0), 0.1, True),
-        ((-1.0, -0.5), 0.1, True),
-        ((-0.95, -0.45), 0.1, False),
-        ((-1.0, -0.5), 0.05, True),
-        ((-0.95, -0.45), 0.05, True),
-        ((-0.975, -0.5), 0.05, False),
+        ((0.0, 0.0), 0.1, 0.1, True),
+        ((-1.0, -0.5), 0.1, 0.1, True),
+        ((-0.95, -0.45), 0.1, 0.1, True),  # half a cell
+        ((-1.0, -0.5), 0.05, 0.1, True),
+        ((-0.95, -0.45), 0.05, 0.1, True),
+        ((-0.975, -0.5), 0.05, 0.1, True),
+        ((-1.0, -0.5), 0.15, 0.1, True),
+        ((-0.9637, -0.4711), 0.1, 0.1, True),  # no common lattice but their union
+        ((-0.95, -0.45), 0.1, 0.05, False),  # another v axis: two lookups
     ],
 )
-def test_reachability_cost_matches_hand_values(ttc_offset, ttc_res, one_lookup, make_value_map):
-    # TTR on x in [0, 3], y in [0, 2]; TTC on a bigger grid, node-aligned or offset by half a
-    # cell, at the TTR's spacing or half of it (the TTR is then refined onto the TTC's lattice)
+def test_reachability_cost_matches_hand_values(
+    ttc_offset, ttc_res, ttc_dv, one_lookup, make_value_map
+):
+    # TTR on x in [0, 3], y in [0, 2]; TTC on a bigger grid, node-aligned or offset, at the
+    # TTR's spacing or another
     ttr = make_value_map(ttr_fn, 31, 21)
     n = round(6.0 / ttc_res) + 1
     ttc = make_value_map(
-        ttc_fn, n, round(n * 2 / 3), res=ttc_res, x0=ttc_offset[0], y0=ttc_offset[1]
+        ttc_fn,
+        n,
+        round(n * 2 / 3),
+        res=ttc_res,
+        x0=ttc_offset[0],
+        y0=ttc_offset[1],
+        nv=round(0.8 / ttc_dv) + 1,
+        dv=ttc_dv,
     )
     cost = ReachabilityCost(ttr, ttc)
-    assert (cost._combined.size > 0) == one_lookup
+    assert (cost._combined[0].size > 0) == one_lookup
     pose = np.array([0.7, 0.4, 4 * DPHI])
     world_a = np.array(
         [[0.93, 0.51, 0.2, 5 * DPHI], [1.37, 1.12, 0.45, 7 * DPHI], [2.04, 1.66, 0.1, 9 * DPHI]]
@@ -67,16 +80,55 @@ def test_reachability_cost_matches_hand_values(ttc_offset, ttc_res, one_lookup, 
     assert np.allclose(got, want, rtol=1e-5, atol=1e-3)
 
 
-def test_one_lookup_checks_the_ttc_grid_where_the_ttr_window_leaves_it(make_value_map):
+def test_points_outside_the_common_lattice_read_the_ttc_cap(make_value_map):
     # TTC aligned but only from x = 1 m: there the TTR window's points read the TTC cap (100)
     ttc = make_value_map(ttc_fn, 61, 41, res=0.1, x0=1.0, y0=-0.5)
     cost = ReachabilityCost(make_value_map(ttr_fn, 31, 21), ttc)
-    assert cost._combined.size > 0 and not cost._combined_inside
+    assert cost._combined[0].size > 0
     world = np.array([[0.5, 1.0, 0.2, 5 * DPHI], [2.0, 1.2, 0.4, 3 * DPHI]])
     pose = np.array([0.3, 0.2, 0.0])
     got = cost.evaluate(robot_frame(world, pose)[:, None], pose)
     inside_ttc = ttr_fn(*world[1]) + 30.0 * (100.0 - ttc_fn(*world[1]))
     assert np.allclose(got, [ttr_fn(*world[0]), inside_ttc], rtol=1e-5, atol=1e-3)
+
+
+@pytest.mark.parametrize(
+    "ttc_lo, ttc_res",
+    [
+        ((0.35, -0.45), 0.1),
+        ((0.325, -0.2), 0.05),
+        ((0.3137, -0.4711), 0.0713),
+        ((-0.21, 0.13), 0.2),
+    ],
+)
+def test_one_lookup_on_the_common_lattice_equals_two_generic_lookups(
+    ttc_lo, ttc_res, make_value_map
+):
+    # random maps on grids offset by half or a quarter cell or by no fraction of one, at 0.1 m
+    # and other spacings, overlapping in part; the reference is ValueFunction's own quadrilinear
+    # lookup, twice a state
+    rng = np.random.default_rng(3)
+    zero = lambda x, y, v, phi: 0 * x  # noqa: E731
+    ttr = make_value_map(zero, 31, 21)
+    ttc = make_value_map(zero, 41, 41, res=ttc_res, x0=ttc_lo[0], y0=ttc_lo[1])
+    for vf, scale in ((ttr, 40.0), (ttc, 100.0)):
+        vf.values = (scale * rng.random(vf.values.shape)).astype(np.float32)
+    cost = ReachabilityCost(ttr, ttc)
+    assert cost._combined[0].size > 0
+    pose = np.array([1.1, 0.7, 0.4])
+    states = np.column_stack(
+        [rng.uniform(-1.5, 3.0, 400), rng.uniform(-1.5, 2.5, 400), rng.uniform(0, 0.6, 400)]
+        + [rng.uniform(-np.pi, np.pi, 400)]
+    ).astype(np.float32)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    want = []
+    for xr, yr, v, pr in states.astype(np.float64):
+        z = (pose[0] + c * xr - s * yr, pose[1] + s * xr + c * yr, v, pose[2] + pr)
+        r = quadrilinear(ttr.values, ttr.grid.lo, ttr.grid.spacing, *z, 100.0)
+        t = quadrilinear(ttc.values, ttc.grid.lo, ttc.grid.spacing, *z, 100.0)
+        want.append(r + 30.0 * (100.0 - t))
+    got = cost.evaluate(states[:, None], pose)
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
 def test_reachability_cost_is_the_cap_outside_both_grids(make_value_map):
