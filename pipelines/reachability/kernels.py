@@ -827,17 +827,30 @@ def blocked_band(shape, clear, room, lo, step, par, tab, heads):
 
 
 @numba.njit(inline="always", **KERNEL)
-def _near_dirty(dirty_prev, dirty_cur, ix, iy, iv, r):
-    """True if a v row an update of row iv reads (its slab's three, and iv +- 1), within r
-    columns on each axis, changed last iteration or in this one."""
+def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows):
+    """The heading bits an update of row iv must redo: those within one bit of a bit set in a v
+    row it reads (its slab's three, and iv +- 1) within r columns on each axis, last iteration
+    or in this one (bits cyclic, as headings are); every bit if any, with whole_rows."""
     nx, ny, nv = dirty_prev.shape
     bv = min(max(iv - 1, 0), nv - 3)
+    one = np.uint64(1)
+    full = (one << np.uint64(n_bits)) - one if n_bits < 64 else ~np.uint64(0)
+    bits = np.uint64(0)
     for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
         for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
             for k in range(min(bv, max(iv - 1, 0)), max(bv + 3, min(iv + 2, nv))):
-                if dirty_prev[a, b, k] or dirty_cur[a, b, k]:
-                    return True
-    return False
+                bits |= dirty_prev[a, b, k] | dirty_cur[a, b, k]
+            if bits & full == full or (whole_rows and bits):  # no need to read on
+                return full
+    return _spread(bits, n_bits)
+
+
+@numba.njit(inline="always", **KERNEL)
+def _spread(bits, n_bits):
+    """Heading bits and their neighbours, cyclic over n_bits."""
+    one, top = np.uint64(1), np.uint64(n_bits - 1)
+    full = (one << np.uint64(n_bits)) - one if n_bits < 64 else ~np.uint64(0)
+    return (bits | (bits << one) | (bits >> one) | (bits >> top) | (bits << top)) & full
 
 
 @numba.njit(**KERNEL)
@@ -866,11 +879,17 @@ def _sweep_quadrant(
 ):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
-    A column's v row is skipped when no row it reads (within reach) changed by more than
-    lock_eps: its update would not change by more either.
+    A node is skipped when no node it reads (within reach, v +- 1, one heading bit away; see
+    heading_bits) changed by more than lock_eps: its update would not change by more either.
+    dirty_* hold per x, y, v row the bits of the headings that changed.
     """
-    nx, ny, nv, _ = values.shape
+    nx, ny, nv, nphi = values.shape
     reach = int(par[REACH])
+    per_bit, n_bits = heading_bits(nphi)
+    # TTR's changes span a row's headings (every heading leads to the goal): whole rows cost
+    # less than the per-heading bookkeeping would save; TTC's are sparse (a wall threatens
+    # the headings toward it)
+    whole_rows = par[MODE] == TTR
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -880,11 +899,15 @@ def _sweep_quadrant(
                 continue
             for c in range(nv):
                 iv = nv - 1 - c if reverse else c
-                if not _near_dirty(dirty_prev, dirty_cur, ix, iy, iv, reach):
+                redo = _near_changes(dirty_prev, dirty_cur, ix, iy, iv, reach, n_bits, whole_rows)
+                if redo == 0:
                     continue
-                row = 0.0
+                changed = np.uint64(0)
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
+                    bit = np.uint64(1) << np.uint64(ip if per_bit == 1 else ip // per_bit)
+                    if not redo & bit:
+                        continue
                     old = values[ix, iy, iv, ip]
                     # iterated down from the cap; only down where par[DOWN] (see _iterate)
                     new = update_node(
@@ -908,11 +931,19 @@ def _sweep_quadrant(
                     if par[DOWN] > 0.0:
                         new = min(new, old)
                     values[ix, iy, iv, ip] = new
-                    row = max(row, abs(new - old))
-                if row > lock_eps:
-                    dirty_cur[ix, iy, iv] = True
-                change = max(change, row)
+                    if abs(new - old) > lock_eps:
+                        changed |= bit
+                        redo |= _spread(bit, n_bits)  # the row's next headings read this one
+                    change = max(change, abs(new - old))
+                dirty_cur[ix, iy, iv] |= changed
     return change
+
+
+@numba.njit(inline="always", **KERNEL)
+def heading_bits(nphi):
+    """Headings per bit of a change mask, and the bits used: one heading a bit up to 64."""
+    per_bit = (nphi + 63) // 64
+    return per_bit, (nphi + per_bit - 1) // per_bit
 
 
 # Quadrants that share no heading boundary, swept together: (0, 3) then (1, 2) (see _quadrants).

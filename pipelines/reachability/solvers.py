@@ -15,6 +15,10 @@ from pipelines.reachability.value_function import ValueFunction
 
 LONG_CELLS = 2.0  # TTR's straight step moves the foot at most this many cells along each axis
 FREE_TTC_ITERATIONS = 20  # TTC sweeps that may raise values (see _iterate)
+# TTC's sweeps redo single headings (kernels._sweep_quadrant), so more nodes wait out changes
+# below the wake-up threshold than with TTR's whole rows: at a quarter of tol they end nearer a
+# tight solve than whole rows at tol did (72 headings: 0.008 s at most against 0.015)
+TTC_LOCK = 0.25
 
 
 def node_clearance(free: np.ndarray, spacing_xy) -> np.ndarray:
@@ -216,13 +220,15 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
     heads = heading_table(grid, tab)
     par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
-    dirty_prev = _first_dirty(grid, values, room, par)  # per x, y, v row: changed last iteration
+    # per x, y, v row: the bits of the headings that changed last iteration (kernels.heading_bits)
+    dirty_prev = np.where(_first_dirty(grid, values, room, par), ~np.uint64(0), np.uint64(0))
     start = time.perf_counter()
     band = (
         kernels.blocked_band(grid.shape, clear, room, lo, step, par, tab, heads)
         if par[kernels.MODE] == kernels.TTR
         else np.zeros((1, 1, 1, 1), bool)
     )
+    lock_eps = tol if par[kernels.MODE] == kernels.TTR else TTC_LOCK * tol
     change, it = np.inf, 0
     while it < max_iterations and change > tol:
         # TTR only ever comes down from the cap. TTC may need to come back up near walls (its
@@ -230,7 +236,7 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
         # depend on the sweep order), until FREE_TTC_ITERATIONS, when the last few oscillating
         # nodes are held to settle
         par[kernels.DOWN] = par[kernels.MODE] == kernels.TTR or it >= FREE_TTC_ITERATIONS
-        dirty_cur = np.zeros((4,) + grid.shape[:3], bool)
+        dirty_cur = np.zeros((4,) + grid.shape[:3], np.uint64)
         change = kernels.sweep(
             values,
             active,
@@ -249,9 +255,9 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
             bool(it % 2),
             dirty_prev,
             dirty_cur,
-            tol,
+            lock_eps if it else 0.0,  # the first sweep wakes on any change: its seeds are exact
         )
-        dirty_prev = dirty_cur.any(axis=0)
+        dirty_prev = np.bitwise_or.reduce(dirty_cur, axis=0)
         it += 1
     seconds = time.perf_counter() - start
     return {

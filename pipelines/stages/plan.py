@@ -18,7 +18,7 @@ from pipelines.store import Artifact, Store
 # unchanged (values move by under the 0.01 s tolerance); compute-values 7: a sweep's second
 # phase sees the first phase's changes (values move by under 0.005 s); evaluate 7: units of 3
 # tasks (were 10).
-VERSIONS = {"compute-values": 7, "generate": 6, "train": 1, "evaluate": 8}
+VERSIONS = {"compute-values": 8, "generate": 6, "train": 1, "evaluate": 8}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).

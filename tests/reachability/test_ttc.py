@@ -70,3 +70,15 @@ def test_disturbance_never_raises_ttc():
     # fast toward the partition from 0.25 m: doomed in both cases, sooner with the disturbance
     s = [[1.15, 0.6, 0.6, 0.0]]
     assert rough.interpolate(s)[0] <= calm.interpolate(s)[0] < 1.0
+
+
+@pytest.mark.parametrize("n_phi", [16, 72])  # one heading a change bit; two (over 64)
+def test_sweeps_that_skip_unchanged_headings_end_near_a_tight_solve(n_phi):
+    # a node is redone only where a node it reads changed by more than tol; against a solve at
+    # tol 1e-5 (which skips next to nothing) the default stops within tol
+    grid = StateGrid((0.0, 0.0, 0.0, -np.pi), (3.0, 2.0, 0.6, np.pi), (31, 21, 7, n_phi))
+    xs, ys = grid.xy_nodes()
+    free = ~((xs > 1.4) & (xs < 1.6) & (ys < 1.2))
+    default = solve_ttc(grid, free).values
+    tight = solve_ttc(grid, free, tol=1e-5, max_iterations=300).values
+    assert np.abs(default - tight).max() <= 0.01 and np.abs(default - tight).mean() < 1e-3
