@@ -840,7 +840,9 @@ def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows):
         for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
             for k in range(min(bv, max(iv - 1, 0)), max(bv + 3, min(iv + 2, nv))):
                 bits |= dirty_prev[a, b, k] | dirty_cur[a, b, k]
-            if bits & full == full or (whole_rows and bits):  # no need to read on
+                if whole_rows and bits:
+                    return full
+            if bits & full == full:  # every heading: no need to read on
                 return full
     return _spread(bits, n_bits)
 
@@ -933,7 +935,8 @@ def _sweep_quadrant(
                     values[ix, iy, iv, ip] = new
                     if abs(new - old) > lock_eps:
                         changed |= bit
-                        redo |= _spread(bit, n_bits)  # the row's next headings read this one
+                        if not whole_rows:  # the row's next headings read this one
+                            redo |= _spread(bit, n_bits)
                     change = max(change, abs(new - old))
                 dirty_cur[ix, iy, iv] |= changed
     return change

@@ -131,6 +131,22 @@ def test_one_lookup_on_the_common_lattice_equals_two_generic_lookups(
     assert np.allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
+def test_a_summed_table_over_budget_falls_back_to_two_lookups(make_value_map, monkeypatch):
+    from pipelines.planning import lattice
+
+    ttr = make_value_map(ttr_fn, 31, 21)
+    ttc = make_value_map(ttc_fn, 61, 41, x0=-0.95, y0=-0.45)
+    pose = np.array([0.7, 0.4, 4 * DPHI])
+    world = np.array([[0.93, 0.51, 0.2, 5 * DPHI], [2.6, 0.6, 0.6, 2 * DPHI]])
+    states = robot_frame(world, pose)[None]
+    one = ReachabilityCost(ttr, ttc)
+    monkeypatch.setattr(lattice, "TABLE_BUDGET_BYTES", one._combined[0].nbytes - 1)
+    two = ReachabilityCost(ttr, ttc)
+    assert one._combined[0].size > 0 and two._combined[0].size == 0
+    assert np.allclose(two.evaluate(states, pose), one.evaluate(states, pose), rtol=1e-9)
+    assert np.allclose(two.evaluate(states, pose), hand_cost(world), rtol=1e-5)
+
+
 def test_reachability_cost_is_the_cap_outside_both_grids(make_value_map):
     cost = ReachabilityCost(make_value_map(ttr_fn, 5, 5), make_value_map(ttc_fn, 5, 5))
     states = np.array([[[10.0, 10.0, 0.2, 0.0]]], np.float32)
