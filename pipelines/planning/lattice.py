@@ -2,10 +2,10 @@
 
 On each cell of the union of two grids' node lines both maps' multilinear interpolants are
 multilinear (the cell lies within one cell of each grid), so their weighted sum, tabulated at
-the union's nodes, is interpolated exactly by one quadrilinear lookup: ReachabilityCost reads
-TTR + alpha (TTC_max - TTC) so, one lookup a state instead of two, whatever the grids' offsets
-and spacings (their v and phi axes equal). The union's nodes are not evenly spaced; the lookup
-finds a point's union cell from its cells in both grids (union_cell), no search.
+the union's nodes, is interpolated exactly by one quadrilinear lookup. ReachabilityCost reads
+TTR + alpha (TTC_max - TTC) from such a table: one lookup a state instead of two, whatever the
+grids' offsets and spacings (their v and phi axes equal). The union's nodes need not be evenly
+spaced; a lookup finds a point's union cell from its cells in both grids (union_cell), no search.
 """
 
 from __future__ import annotations

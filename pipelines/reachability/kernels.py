@@ -833,8 +833,7 @@ def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows):
     or in this one (bits cyclic, as headings are); every bit if any, with whole_rows."""
     nx, ny, nv = dirty_prev.shape
     bv = min(max(iv - 1, 0), nv - 3)
-    one = np.uint64(1)
-    full = (one << np.uint64(n_bits)) - one if n_bits < 64 else ~np.uint64(0)
+    full = _all_bits(n_bits)
     bits = np.uint64(0)
     for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
         for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
@@ -851,8 +850,16 @@ def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows):
 def _spread(bits, n_bits):
     """Heading bits and their neighbours, cyclic over n_bits."""
     one, top = np.uint64(1), np.uint64(n_bits - 1)
-    full = (one << np.uint64(n_bits)) - one if n_bits < 64 else ~np.uint64(0)
-    return (bits | (bits << one) | (bits >> one) | (bits >> top) | (bits << top)) & full
+    return (bits | (bits << one) | (bits >> one) | (bits >> top) | (bits << top)) & _all_bits(
+        n_bits
+    )
+
+
+@numba.njit(inline="always", **KERNEL)
+def _all_bits(n_bits):
+    """The mask of the n_bits lowest bits."""
+    one = np.uint64(1)
+    return (one << np.uint64(n_bits)) - one if n_bits < 64 else ~np.uint64(0)
 
 
 @numba.njit(**KERNEL)
