@@ -147,6 +147,18 @@ def test_a_summed_table_over_budget_falls_back_to_two_lookups(make_value_map, mo
     assert np.allclose(two.evaluate(states, pose), hand_cost(world), rtol=1e-5)
 
 
+def test_grids_that_do_not_overlap_are_looked_up_one_by_one(make_value_map):
+    ttr = make_value_map(ttr_fn, 31, 21)
+    ttc = make_value_map(ttc_fn, 21, 21, x0=4.0)  # x in [4, 6]: beside the TTR's [0, 3]
+    cost = ReachabilityCost(ttr, ttc)
+    assert cost._combined[0].size == 0
+    pose = np.zeros(3)
+    world = np.array([[1.0, 1.0, 0.3, 0.0], [5.0, 1.0, 0.3, 0.0]])
+    got = cost.evaluate(robot_frame(world, pose)[:, None], pose)
+    want = [ttr_fn(*world[0]), 100.0 + 30.0 * (100.0 - ttc_fn(*world[1]))]
+    assert np.allclose(got, want, rtol=1e-5)
+
+
 def test_reachability_cost_is_the_cap_outside_both_grids(make_value_map):
     cost = ReachabilityCost(make_value_map(ttr_fn, 5, 5), make_value_map(ttc_fn, 5, 5))
     states = np.array([[[10.0, 10.0, 0.2, 0.0]]], np.float32)
