@@ -80,7 +80,7 @@ def test_reachability_cost_matches_hand_values(
     assert np.allclose(got, want, rtol=1e-5, atol=1e-3)
 
 
-def test_points_outside_the_common_lattice_read_the_ttc_cap(make_value_map):
+def test_points_outside_the_ttc_grid_read_the_ttc_cap(make_value_map):
     # TTC aligned but only from x = 1 m: there the TTR window's points read the TTC cap (100)
     ttc = make_value_map(ttc_fn, 61, 41, res=0.1, x0=1.0, y0=-0.5)
     cost = ReachabilityCost(make_value_map(ttr_fn, 31, 21), ttc)
@@ -101,7 +101,7 @@ def test_points_outside_the_common_lattice_read_the_ttc_cap(make_value_map):
         ((-0.21, 0.13), 0.2),
     ],
 )
-def test_one_lookup_on_the_common_lattice_equals_two_generic_lookups(
+def test_one_lookup_on_the_union_lattice_equals_two_generic_lookups(
     ttc_lo, ttc_res, make_value_map
 ):
     # random maps on grids offset by half or a quarter cell or by no fraction of one, at 0.1 m
