@@ -45,4 +45,4 @@ lint: install
 	$(BIN)/ruff format --check reachnav_cli pipelines tests bench
 
 clean:
-	rm -rf $(VENV) workspace
+	rm -rf $(VENV) workspace pipelines/__pycache__/kernels
