@@ -1,9 +1,12 @@
-"""This tree's TTR/TTC solver against another revision's, interleaved in one process.
+"""This tree's TTR/TTC solver against another revision's, each in its own process, interleaved.
 
 Run: .venv/bin/python bench/compare_solvers.py REV [door|paper|ttc ...] [--rounds N]
-REV is any git revision (e.g. c0143ca, the solver before the worst case). Its package is checked
-out into a temporary worktree and imported beside this one; the solves alternate, so both see the
-same minutes of a machine whose speed drifts (the minimum and the median of each are printed).
+REV is any git revision (e.g. c0143ca, the solver before the worst case). It is checked out into
+a temporary worktree; a worker process imports each tree's package and solves on request, and
+the requests alternate, so both see the same minutes of a machine whose speed drifts (the minimum
+and the median of each are printed). One process per tree: two versions of the same kernels
+compiled in one process share their symbols' names, and one version's calls then ran the
+other's code (both revisions timed the same, whichever compiled first).
 """
 
 from __future__ import annotations
@@ -17,32 +20,14 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-from bench_reachability import door_room_clearance, rooms  # noqa: E402
-
-import pipelines.reachability as ours  # noqa: E402
-from pipelines.dynamics import CarLimits  # noqa: E402
-
-
-def import_beside(root: Path):
-    """`pipelines.reachability` from another checkout, imported without replacing this one's."""
-    own = {k: m for k, m in sys.modules.items() if k == "pipelines" or k.startswith("pipelines.")}
-    for k in own:
-        del sys.modules[k]
-    sys.path.insert(0, str(root))
-    try:
-        import pipelines.reachability as theirs
-    finally:
-        sys.path.remove(str(root))
-        for k in [k for k in sys.modules if k == "pipelines" or k.startswith("pipelines.")]:
-            del sys.modules[k]
-        sys.modules.update(own)
-    return theirs
 
 
 def case(mod, name: str):
-    """A solve of one case with a solver package."""
+    """A solve of one case with a solver package (imported by serve)."""
+    from bench_reachability import door_room_clearance, rooms
+
+    from pipelines.dynamics import CarLimits
+
     if name == "door":  # the 41 x 41 x 7 x 16 door room of bench_reachability
         grid = mod.StateGrid(
             (0.0, 0.0, 0.0, -np.pi), (10.0, 10.0, CarLimits().v_max, np.pi), (41, 41, 7, 16)
@@ -57,7 +42,41 @@ def case(mod, name: str):
     return lambda: mod.solve_ttr(grid, free, (2.0, 2.0), 0.1)  # the paper's TTR window
 
 
+def serve(root: Path) -> None:
+    """Worker: import the package under root, then answer each case name on stdin with the
+    seconds of one solve of it (the first of each case compiles)."""
+    sys.path[:0] = [str(root), str(HERE)]
+    import pipelines.reachability as mod
+
+    for line in sys.stdin:
+        print(case(mod, line.strip())().stats["seconds"], flush=True)
+
+
+class Worker:
+    """A process solving with the package of one tree."""
+
+    def __init__(self, root: Path):
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--serve", str(root)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+
+    def solve(self, name: str) -> float:
+        """Seconds of one solve of a case."""
+        self.proc.stdin.write(name + "\n")
+        self.proc.stdin.flush()
+        return float(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--serve"]:
+        return serve(Path(sys.argv[2]))
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rev")
     ap.add_argument("cases", nargs="*", default=["door", "paper", "ttc"])
@@ -69,18 +88,17 @@ def main() -> None:
             ["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(root), args.rev],
             check=True,
         )
+        workers = {args.rev: Worker(root), "this tree": Worker(HERE.parent)}
         try:
-            theirs = import_beside(root)
-            print(f"{args.rev}: {Path(theirs.__file__).parent}", flush=True)
+            print(f"{args.rev}: {root}", flush=True)
             for name in args.cases:
-                solves = {args.rev: case(theirs, name), "this tree": case(ours, name)}
-                for f in solves.values():
-                    f()  # compile
-                times = {k: [] for k in solves}
+                for w in workers.values():
+                    w.solve(name)  # compile
+                times = {k: [] for k in workers}
                 for r in range(args.rounds):
-                    for k in list(solves)[:: 1 if r % 2 else -1]:
-                        times[k].append(solves[k]().stats["seconds"])
-                a, b = (np.array(times[k]) for k in solves)
+                    for k in list(workers)[:: 1 if r % 2 else -1]:
+                        times[k].append(workers[k].solve(name))
+                a, b = (np.array(times[k]) for k in workers)
                 print(
                     f"{name}: {args.rev} {a.min():.2f} s (median {np.median(a):.2f}), this tree "
                     f"{b.min():.2f} s (median {np.median(b):.2f}): {b.min() / a.min():.2f}x, "
@@ -88,6 +106,8 @@ def main() -> None:
                     flush=True,
                 )
         finally:
+            for w in workers.values():
+                w.close()
             subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(root)])
 
 
