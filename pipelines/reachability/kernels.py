@@ -31,8 +31,9 @@ V_MAX, W_MAX, A_MAX, D_XY, D_PHI, CAP, GOAL_X, GOAL_Y, GOAL_R, MODE, REACH, DOWN
 N_PAR = 12
 # step-table columns per v node: tau, speed, first v node of the slab, then per a (3): slab row and
 # fraction, then per net heading rate (3): slab column and fraction, then the taus of the lattice
-# steps (inf where there is none): long straight, arc, speed up or slow down while turning
-T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, T_ARC, T_MIX_UP, T_MIX_DOWN, N_TAB = (
+# steps (inf where there is none): long straight, arc, speed up or slow down while turning; then
+# 1 where the row is not swept (solvers.idle_rows)
+T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, T_ARC, T_MIX_UP, T_MIX_DOWN, T_IDLE, N_TAB = (
     0,
     1,
     2,
@@ -45,6 +46,7 @@ T_TAU, T_VEL, T_BV, T_KA, T_FA, T_MW, T_FW, T_LONG, T_ARC, T_MIX_UP, T_MIX_DOWN,
     17,
     18,
     19,
+    20,
 )
 # heading-table columns per phi slice: cos, sin, then for the arc and for the turn-and-speed step,
 # per turn (right, left) and time (tau / 2, tau), the displacement per unit speed (x, y) and per
@@ -908,6 +910,8 @@ def _sweep_quadrant(
                 continue
             for c in range(nv):
                 iv = nv - 1 - c if reverse else c
+                if tab[iv, T_IDLE] > 0.0:
+                    continue
                 redo = _near_changes(dirty_prev, dirty_cur, ix, iy, iv, reach, n_bits, whole_rows)
                 if redo == 0:
                     continue

@@ -83,7 +83,8 @@ def _quadrants(grid: StateGrid):
 
 
 def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
-    """Per v node: step tau (foot within a cell per axis), speed, slab coordinates, lattice taus."""
+    """Per v node: step tau (foot within a cell per axis), speed, slab coordinates, lattice taus,
+    whether it is idle."""
     lo, h, nv = grid.lo_array, grid.spacing, grid.shape[2]
     v = grid.axes[2]
     v_max, w_max, a_max = par[kernels.V_MAX], par[kernels.W_MAX], par[kernels.A_MAX]
@@ -123,7 +124,32 @@ def step_table(grid: StateGrid, par: np.ndarray) -> np.ndarray:
         rp = np.clip(t * w / h[3] + 1.0, 0.0, 2.0)
         m = np.minimum(np.floor(rp), 1.0)
         tab[:, kernels.T_MW + wi], tab[:, kernels.T_FW + wi] = m, rp - m
+    tab[:, kernels.T_IDLE] = idle_rows(v, tab, par)
     return tab
+
+
+def idle_rows(v: np.ndarray, tab: np.ndarray, par) -> np.ndarray:
+    """The v nodes outside [0, v_max] that no update at a speed inside reads (its controls end
+    within [0, v_max]): they cannot change a value inside, so they are not swept and take the
+    nearest swept speed's values (_fill_idle). The paper's window has two of its nine."""
+    physical = (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
+    if not physical.any():
+        return np.zeros(len(v), bool)
+    read = physical.copy()
+    for iv in np.flatnonzero(physical):
+        bv = int(tab[iv, kernels.T_BV])
+        for ai in range(3):
+            k, f = int(tab[iv, kernels.T_KA + ai]), tab[iv, kernels.T_FA + ai]
+            read[bv + k] |= f < 1.0
+            read[bv + k + 1] |= f > 0.0
+    return ~read
+
+
+def _fill_idle(values: np.ndarray, idle: np.ndarray) -> None:
+    """Give each idle v node the values of the nearest swept one."""
+    swept = np.flatnonzero(~idle)
+    for iv in np.flatnonzero(idle):
+        values[:, :, iv] = values[:, :, swept[np.argmin(np.abs(swept - iv))]]
 
 
 def _drift(par) -> float:
@@ -259,6 +285,7 @@ def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
         )
         dirty_prev = np.bitwise_or.reduce(dirty_cur, axis=0)
         it += 1
+    _fill_idle(values, tab[:, kernels.T_IDLE] > 0.0)
     seconds = time.perf_counter() - start
     return {
         "iterations": it,
@@ -286,6 +313,7 @@ def solve_ttr(
 
     `free[ix, iy]` marks traversable (x, y) nodes; `clearance[ix, iy]` (optional) is the signed
     distance (m) to the non-free region and places walls between nodes. `cap` where unreachable.
+    Speeds outside [0, v_max] that no update reads take the nearest speed's values (idle_rows).
     """
     free, clear = _check_maps(grid, free, clearance)
     gx, gy = float(goal_xy[0]), float(goal_xy[1])

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from pipelines.dynamics import CarLimits, Disturbance
-from pipelines.reachability import StateGrid, solve_ttr
+from pipelines.reachability import StateGrid, kernels, solve_ttr
+from pipelines.reachability.solvers import _params, idle_rows, step_table
 from pipelines.world.occupancy import OccupancyMap
 from tests.reachability.conftest import GOAL, RADIUS
 
@@ -161,3 +162,23 @@ def test_first_sweep_from_the_rows_that_can_change_gives_the_same_values(monkeyp
     monkeypatch.setattr(solvers, "_first_dirty", lambda g, *a: np.ones(g.shape[:3], bool))
     everywhere = solve_ttr(grid, free, (2.0, 1.0), 0.3).values, solve_ttc(grid, free).values
     assert all(np.array_equal(a, b) for a, b in zip(seeded, everywhere))
+
+
+def test_speeds_outside_the_car_range_are_not_swept_but_take_the_nearest_speed():
+    # the paper's speed axis [-0.1, 0.7] against one over [0, v_max] only: at the speeds both
+    # hold, the same times (to the tolerance: the sweeps wake up nodes differently); beyond
+    # v_max and below 0, the nearest speed's values, as no update inside reads them
+    free = np.ones((31, 21), bool)
+    free[15, :14] = False
+    wide = StateGrid.window((0.0, 3.0), (0.0, 2.0), 0.1)
+    inside = StateGrid.window((0.0, 3.0), (0.0, 2.0), 0.1, v_range=(0.0, LIM.v_max), n_v=7)
+    a = solve_ttr(wide, free, (0.5, 0.5), 0.2)
+    b = solve_ttr(inside, free, (0.5, 0.5), 0.2)
+    assert np.abs(a.values[:, :, 1:8] - b.values).max() <= 0.01
+    assert np.array_equal(a.values[:, :, 0], a.values[:, :, 1])
+    assert np.array_equal(a.values[:, :, 8], a.values[:, :, 7])
+    par = _params(LIM, Disturbance(), 100.0, kernels.TTR)
+    assert list(np.flatnonzero(idle_rows(wide.axes[2], step_table(wide, par), par))) == [0, 8]
+    # with no node at 0 or v_max, the updates inside read the nodes beyond: none is idle
+    off = StateGrid.window((0.0, 3.0), (0.0, 2.0), 0.1, v_range=(-0.05, 0.65), n_v=8)
+    assert not idle_rows(off.axes[2], step_table(off, par), par).any()
