@@ -65,6 +65,9 @@ ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or p
 # atomics on counters both threads share; without them the solves took 0.5x to 1.0x the time
 # (most on a contended machine), the same values bit for bit
 KERNEL = dict(cache=True, error_model=ERRORS, _nrt=False)
+# A node update is one function, its helpers inlined (inline="always"): a call passes each array
+# as a dozen scalars. Measured against calls: 0.75x the time on the paper's window, 0.81x on the
+# door room, 0.78x for TTC, the same values bit for bit; the sweep compiles in 44 s, not 17 (once)
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -137,7 +140,7 @@ def _ghost_source(free, jx, jy, cx, cy, tx, ty):
     return 1 - cx, 1 - cy
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _corner_weights(free, clear, jx, jy, tx, ty, ghosts, weights):
     """Bilinear weights on the foot cell's free corners (dx + 2 dy) and their slopes in tx, ty
     (weights[4 + c], weights[8 + c]); False if no corner is free.
@@ -160,6 +163,8 @@ def _corner_weights(free, clear, jx, jy, tx, ty, ghosts, weights):
     if total < 1e-9:
         return False
     if not ghosts:
+        if total == 1.0 and total_x == 0.0 and total_y == 0.0:
+            return True  # every corner free: the renormalisation below would leave them as is
         for c in range(4):
             w = weights[c] / total
             weights[4 + c] = (weights[4 + c] - w * total_x) / total
@@ -214,7 +219,7 @@ def _in_band(values, band, weights, jx, jy, kv, jp, cap):
     return False
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, e):
     """TTR's slab entry e without its blocked corners at the cap (renormalised), and its slopes;
     returns the node's own weight in it (own: its corner, -1 if none), 0 if it is dropped.
@@ -252,7 +257,7 @@ def _reached_entry(values, band, weights, jx, jy, kv, jp, cap, own, step, slab, 
     return w
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _fill_slab(
     values,
     band,
@@ -353,7 +358,7 @@ def _corner_slope(w, dx, dy):
     return w[dx + 2 * dy] if 0 <= dx <= 1 and 0 <= dy <= 1 else 0.0
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
     """The node's own weight in the four slopes (slab[45:49]: +x, -x, +y, -y; m^-1), for a node
     at corner (dx, dy) of the foot's cell."""
@@ -441,7 +446,7 @@ def _calm_game(slab, w_self, k_self, tab, iv, ttc):
     return best
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self, sided):
     """Best bang-bang control (a, net heading rate) over the slab: min for TTR, max for TTC.
 
@@ -655,7 +660,7 @@ def _lattice_geometry(c, tab, heads, vel, iv, ip, nphi, h_v):
     )
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _lattice_steps(
     values, free, clear, room, lo, step, par, tab, vel, x, y, ix, iy, iv, ip, heads, weights, best
 ):
@@ -707,7 +712,7 @@ def _lattice_steps(
     return best
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def update_node(
     values, band, free, clear, room, lo, step, par, tab, heads, ix, iy, iv, ip, slab, weights
 ):
