@@ -358,7 +358,7 @@ def solve_ttc(
     """Maximum time (s) before a collision under the worst-case disturbance, capped at `cap`;
     0 in obstacles.
 
-    The grid edge counts as a wall. `clearance` as in solve_ttr.
+    The grid edge counts as a wall. `clearance`, and speeds outside [0, v_max], as in solve_ttr.
     """
     free, clear = _check_maps(grid, free, clearance)
     values = np.full(grid.shape, cap, np.float32)
