@@ -132,7 +132,7 @@ def idle_rows(v: np.ndarray, tab: np.ndarray, par) -> np.ndarray:
     """The v nodes outside [0, v_max] that no update at a speed inside reads (its controls end
     within [0, v_max]): they cannot change a value inside, so they are not swept and take the
     nearest swept speed's values (_fill_idle). The paper's window has two of its nine."""
-    physical = (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
+    physical = _car_speeds(v, par)
     if not physical.any():
         return np.zeros(len(v), bool)
     read = physical.copy()
@@ -143,6 +143,11 @@ def idle_rows(v: np.ndarray, tab: np.ndarray, par) -> np.ndarray:
             read[bv + k] |= f < 1.0
             read[bv + k + 1] |= f > 0.0
     return ~read
+
+
+def _car_speeds(v: np.ndarray, par) -> np.ndarray:
+    """Which v nodes lie in [0, v_max] (to rounding)."""
+    return (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
 
 
 def _fill_idle(values: np.ndarray, idle: np.ndarray) -> None:
@@ -168,7 +173,7 @@ def _lattice_taus(tab, v, vel, h, par):
         ttr & (vel > 0.0) & (long > tab[:, kernels.T_TAU]), long, np.inf
     )
     tab[:, kernels.T_ARC] = h[3] / (w_max - d_phi) if ttr else np.inf
-    physical = (v >= -1e-9) & (v <= par[kernels.V_MAX] + 1e-9)
+    physical = _car_speeds(v, par)
     up = np.append(physical[:-1] & physical[1:], False)
     down = np.insert(physical[1:] & physical[:-1], 0, False)
     mix = max(
