@@ -405,12 +405,22 @@ def _rise(plus, minus, d_plus, d_minus):
 
 
 @numba.njit(inline="always", **KERNEL)
-def _phi_rows(slab, m, fp, sided):
-    """The slab's value and its slopes at phi column m + fp, per v row, into slab[49:64] (not
-    the slopes toward -x, -y unless sided)."""
-    for q in range(5):
-        if not sided and (q == 2 or q == 4):
-            continue
+def _beaten(calm, calm_denominator, best, old):
+    """True if a TTR candidate cannot come below both best and the node's old value (which the
+    sweep keeps if lower), from its value without the disturbance's push, calm / calm_denominator.
+
+    The push only adds: V = (calm + r rise + Q old) / (calm_denominator + Q), rise and Q >= 0
+    (the push's slope in V, linearised about old), is at least calm / calm_denominator when
+    that is at most old, and above old otherwise.
+    """
+    return calm_denominator <= 1e-9 or calm >= min(best, old) * calm_denominator
+
+
+@numba.njit(inline="always", **KERNEL)
+def _phi_rows(slab, m, fp, first, step):
+    """The slab's rows q = first, first + step, ... (value, then slopes toward +x, -x, +y, -y)
+    at phi column m + fp, per v row, into slab[49:64]."""
+    for q in range(first, 5, step):
         for k in range(3):
             e = 9 * q + 3 * k + m
             slab[49 + 3 * q + k] = (1.0 - fp) * slab[e] + fp * slab[e + 1]
@@ -466,11 +476,17 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self, sided):
         m = int(tab[iv, T_MW + wi])
         fp = tab[iv, T_FW + wi]
         w_phi = _row_weight(1, m, fp)
-        _phi_rows(slab, m, fp, sided)
+        _phi_rows(slab, m, fp, 0, 5)
+        slopes = False  # this column's slopes (_phi_rows 1 to 4) not yet interpolated
         for ai in range(3):
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             own = w_phi * _row_weight(k_self, k, fv)  # the candidate's weight on the node's entry
+            if not ttc and _beaten(tau + _v_row(slab, 0, k, fv), 1.0 - w_self * own, best, v_self):
+                continue
+            if not slopes:
+                _phi_rows(slab, m, fp, 1, 1 if sided else 2)
+                slopes = True
             plus_x, plus_y = sign * _v_row(slab, 1, k, fv), sign * _v_row(slab, 3, k, fv)
             minus_x = sign * _v_row(slab, 2, k, fv) if sided else plus_x
             minus_y = sign * _v_row(slab, 4, k, fv) if sided else plus_y
@@ -786,7 +802,9 @@ def update_node(
         return tau
     if ttc:
         return best
-    # every candidate, short or lattice step, already holds its own worst disturbance
+    # every candidate, short or lattice step, already holds its own worst disturbance; the sweep
+    # keeps the old value if lower (TTR only comes down), so no step need beat it
+    best = min(best, values[ix, iy, iv, ip])
     return _lattice_steps(
         values,
         free,
@@ -834,22 +852,28 @@ def blocked_band(shape, clear, room, lo, step, par, tab, heads):
 
 
 @numba.njit(inline="always", **KERNEL)
-def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows):
-    """The heading bits an update of row iv must redo: those within one bit of a bit set in a v
-    row it reads (its slab's three, and iv +- 1) within r columns on each axis, last iteration
-    or in this one (bits cyclic, as headings are); every bit if any, with whole_rows."""
+def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows, sx, sy, reads):
+    """The heading bits an update of row iv must redo: those within one bit of a bit in `reads`
+    set in a v row it reads (its slab's three, and iv +- 1), last iteration or in this one (bits
+    cyclic, as headings are); every bit if any, with whole_rows.
+
+    The quadrant's headings read ahead of the node (against the sweep order sx, sy): up to r
+    columns that way, one the other way (the foot's cell).
+    """
     nx, ny, nv = dirty_prev.shape
     bv = min(max(iv - 1, 0), nv - 3)
+    x0, x1 = (ix - 1, ix + r) if sx < 0 else (ix - r, ix + 1)
+    y0, y1 = (iy - 1, iy + r) if sy < 0 else (iy - r, iy + 1)
     full = _all_bits(n_bits)
     bits = np.uint64(0)
-    for a in range(max(ix - r, 0), min(ix + r + 1, nx)):
-        for b in range(max(iy - r, 0), min(iy + r + 1, ny)):
+    for a in range(max(x0, 0), min(x1 + 1, nx)):
+        for b in range(max(y0, 0), min(y1 + 1, ny)):
             for k in range(min(bv, max(iv - 1, 0)), max(bv + 3, min(iv + 2, nv))):
-                bits |= dirty_prev[a, b, k] | dirty_cur[a, b, k]
+                bits |= (dirty_prev[a, b, k] | dirty_cur[a, b, k]) & reads
                 if whole_rows and bits:
                     return full
-            if bits & full == full:  # every heading: no need to read on
-                return full
+            if bits == reads:  # every heading read: no need to read on
+                return _spread(bits, n_bits)
     return _spread(bits, n_bits)
 
 
@@ -906,6 +930,10 @@ def _sweep_quadrant(
     # less than the per-heading bookkeeping would save; TTC's are sparse (a wall threatens
     # the headings toward it)
     whole_rows = par[MODE] == TTR
+    reads = np.uint64(0)  # the headings this quadrant's updates read: its own and one beyond
+    for d in range(count):
+        reads |= np.uint64(1) << np.uint64(slices[d] // per_bit)
+    reads = _spread(reads, n_bits)
     change = 0.0
     for a in range(nx):
         ix = a if sx > 0 else nx - 1 - a
@@ -917,7 +945,9 @@ def _sweep_quadrant(
                 iv = nv - 1 - c if reverse else c
                 if tab[iv, T_IDLE] > 0.0:
                     continue
-                redo = _near_changes(dirty_prev, dirty_cur, ix, iy, iv, reach, n_bits, whole_rows)
+                redo = _near_changes(
+                    dirty_prev, dirty_cur, ix, iy, iv, reach, n_bits, whole_rows, sx, sy, reads
+                )
                 if redo == 0:
                     continue
                 changed = np.uint64(0)

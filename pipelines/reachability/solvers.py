@@ -68,10 +68,17 @@ def _params(
 
 
 def _quadrants(grid: StateGrid):
-    """phi slices per heading quadrant and the xy sweep order (against the heading) for each."""
+    """phi slices per heading quadrant and the xy sweep order (against the heading) for each.
+
+    Quadrants are the half-open quarter turns [0, pi/2), [pi/2, pi), ...: a heading along an
+    axis joins the quadrant it turns into counterclockwise, so headings split evenly where the
+    axes are slices (16 slices: 4 a quadrant, not 5, 3, 4, 4), and the two quadrants swept in
+    parallel (kernels.PHASES) take as long as each other.
+    """
     phi = grid.axes[3]
-    sx = np.where(np.cos(phi) >= 0.0, -1, 1)
-    sy = np.where(np.sin(phi) >= 0.0, -1, 1)
+    quarter = np.floor(np.mod(phi, 2 * np.pi) / (0.5 * np.pi) + 1e-9).astype(np.int64) % 4
+    # quarter turn 0, 1, 2, 3 moves toward +x +y, -x +y, -x -y, +x -y: swept from the far side
+    sx, sy = np.array([-1, 1, 1, -1])[quarter], np.array([-1, -1, 1, 1])[quarter]
     signs = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int64)
     slices = np.full((4, len(phi)), -1, np.int64)
     counts = np.zeros(4, np.int64)

@@ -19,7 +19,7 @@ from pipelines.store import Artifact, Store
 # phase sees the first phase's changes (values move by under 0.005 s); evaluate 7: units of 3
 # tasks (were 10); compute-values 9: speeds outside [0, v_max] that no update reads are not
 # swept and take the nearest speed's values (the others move by under the 0.01 s tolerance).
-VERSIONS = {"compute-values": 9, "generate": 6, "train": 1, "evaluate": 8}
+VERSIONS = {"compute-values": 10, "generate": 6, "train": 1, "evaluate": 8}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
