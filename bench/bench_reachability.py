@@ -30,6 +30,17 @@ def rooms(xs, ys, width, height, wall=0.2, door=1.0):
     return ~blocked
 
 
+def repeated(solve, n=3):
+    """The last of n solves and the min and median of their seconds (one solve is at the mercy
+    of a machine whose speed drifts by tens of percent from minute to minute)."""
+    seconds, vf = [], None
+    for _ in range(n):
+        vf = None  # freed first: the memory figure is one solve's
+        vf = solve()
+        seconds.append(vf.stats["seconds"])
+    return vf, min(seconds), float(np.median(seconds))
+
+
 def bench_ttr_window():
     """The paper's TTR window: 12 m x 10 m at 0.1 m, 9 speeds over [-0.1, 0.7], 30 headings."""
     grid = StateGrid.window((0.0, 12.0), (0.0, 10.0), 0.1)
@@ -39,18 +50,18 @@ def bench_ttr_window():
         StateGrid.window((0, 2), (0, 2), 0.1), np.ones((21, 21), bool), (1, 1), 0.1
     )  # compile
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    vf = solve_ttr(grid, free, (2.0, 2.0), 0.1)
+    vf, fastest, median = repeated(lambda: solve_ttr(grid, free, (2.0, 2.0), 0.1))
     grown = (
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss
     ) * 1024  # ru_maxrss is in KiB on Linux
     s = vf.stats
     reached = (vf.values < vf.cap)[free].mean()
     print(
-        f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {s['seconds']:.2f} s, "
-        f"{s['iterations']} iterations, final change {s['final_change']:.4f} s, "
-        f"{s['nodes_per_second'] / 1e6:.2f} M nodes/s, reached {100 * reached:.1f}% "
-        f"of free states; peak memory grew {grown / vf.values.nbytes:.1f} x the value array "
-        f"({vf.values.nbytes / 2**20:.0f} MiB)"
+        f"TTR window {grid.shape} = {grid.n_nodes / 1e6:.2f} M nodes: {median:.2f} s (median of "
+        f"3 solves, fastest {fastest:.2f} s), {s['iterations']} iterations, final change "
+        f"{s['final_change']:.4f} s, {grid.n_nodes / median / 1e6:.2f} M nodes/s, "
+        f"reached {100 * reached:.1f}% of free states; peak memory grew "
+        f"{grown / vf.values.nbytes:.1f} x the value array ({vf.values.nbytes / 2**20:.0f} MiB)"
     )
 
 
@@ -200,7 +211,9 @@ def bench_hj_door_room(shape):
     xs, ys = grid.xy_nodes()
     clearance = door_room_clearance(xs, ys)
     solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance, max_iterations=1)  # compile
-    mine = solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance)
+    mine, fastest, ours_seconds = repeated(
+        lambda: solve_ttr(grid, clearance > 0, goal, radius, clearance=clearance)
+    )
     horizon, dt = 25.0, 0.25
     ref, hj_seconds, first_call, compiles = hj_door_ttr(shape, goal, radius, horizon, dt)
     steps = int(round(horizon / dt))
@@ -211,10 +224,10 @@ def bench_hj_door_room(shape):
     rel = np.where(both, (mine.values - ref) / np.where(both, ref, 1.0), np.nan)
     by_speed = " ".join(f"{np.nanmean(rel[:, :, k]):+.3f}" for k in range(shape[2]))
     flat = rel[both]
-    ours_seconds = mine.stats["seconds"]
     print(
-        f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s "
-        f"({mine.stats['iterations']} iterations), hj_reachability solve {hj_seconds:.1f} s "
+        f"door room {shape} ({grid.n_nodes:,} nodes): ours {ours_seconds:.2f} s (median of 3 "
+        f"solves, fastest {fastest:.2f} s; {mine.stats['iterations']} iterations), "
+        f"hj_reachability solve {hj_seconds:.1f} s "
         f"({steps} steps of {dt} s to a {horizon:.0f} s horizon, "
         f"{1e3 * hj_seconds / steps:.0f} ms a step), speed ratio {hj_seconds / ours_seconds:.0f}x\n"
         f"  hj_reachability compile {compile_seconds:.1f} s apart from the solve (first call "

@@ -398,10 +398,11 @@ def _row_weight(r, k, f):
 @numba.njit(inline="always", **KERNEL)
 def _rise(plus, minus, d_plus, d_minus):
     """Largest rate of increase along an axis, moving up (slope plus) or down (slope minus), and
-    its derivative in the node's own value (given the slopes' d_plus, d_minus)."""
+    its derivative in the node's own value (given the slopes' d_plus, d_minus); 0 where neither
+    way rises (a peak at a cell edge: staying put is the worst push along the axis)."""
     if plus >= -minus:
         return (plus, d_plus) if plus > 0.0 else (0.0, 0.0)
-    return -minus, -d_minus
+    return (-minus, -d_minus) if minus < 0.0 else (0.0, 0.0)
 
 
 @numba.njit(inline="always", **KERNEL)

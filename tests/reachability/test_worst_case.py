@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pipelines.dynamics import CarLimits, Disturbance
-from pipelines.reachability import StateGrid, solve_ttc, solve_ttr
+from pipelines.reachability import StateGrid, kernels, solve_ttc, solve_ttr
 
 N_PHI = 16
 GOAL = (2.0, 2.4)  # on the mirror axis x = 2
@@ -89,3 +89,12 @@ def test_braked_robot_is_pushed_into_the_wall():
     got = ttc.interpolate([[1.8 - c, 1.5, v, 0.0] for c in gaps])
     want = (gaps - v * v / (2 * limits.a_max)) / d.xy
     assert np.all((got <= want + 0.05) & (got >= want - v / limits.a_max - 0.05)), (got, want)
+
+
+def test_no_push_along_an_axis_where_neither_way_rises():
+    """At a peak on a cell edge (the value falls both ways) the worst push along that axis is to
+    stay put: rise 0, not the gentler fall's rate."""
+    assert kernels._rise(-5.0, 3.0, 1.0, 1.0) == (0.0, 0.0)  # falls 5 toward +x, 3 toward -x
+    assert kernels._rise(-1.0, -3.0, 1.0, 2.0) == (3.0, -2.0)  # rises 3 toward -x
+    assert kernels._rise(2.0, 3.0, 1.0, 1.0) == (2.0, 1.0)  # rises 2 toward +x, falls toward -x
+    assert kernels._rise(-2.0, -2.0, 1.0, 1.0) == (2.0, -1.0)  # a plain slope: up toward -x
