@@ -2,7 +2,9 @@
 
 Each stage runs as a user runs it (a fresh `reachnav` process: process start and numba cache
 loads included) with `--workers 1` (one process, its kernels on every core) and `--workers 2`
-(two single-threaded workers), so the table shows which is faster on this machine.
+(two single-threaded workers), so the table shows which is faster on this machine. A first pass
+of the three stages, timed apart, fills numba's kernel cache (as the first run after a change to
+the package's source does), so neither column pays the compile.
 """
 
 import json
@@ -63,6 +65,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "bench.yaml"
         cfg.write_text(yaml.safe_dump(CONFIG))
+        start = time.perf_counter()
+        for name in STAGES:
+            stage(Path(tmp) / "warm", cfg, name, 1)
+        warm = time.perf_counter() - start
         rows = {name: {} for name in STAGES}
         for workers in (1, 2):
             ws = Path(tmp) / f"ws{workers}"
@@ -75,7 +81,11 @@ def main() -> None:
                 if name == "evaluate":
                     note = f" ({seconds / episodes(ws):.2f} s an episode)"
                 rows[name][workers] = f"{seconds:.1f} s{note}"
-        print("the study's grids, 1 training + 1 test building; stage wall times:")
+        print(
+            f"the study's grids, 1 training + 1 test building; a first pass of the three stages "
+            f"{warm:.1f} s (the kernels compiled, if the cache did not hold them); then stage "
+            "wall times:"
+        )
         print(f"{'stage':16s} {'--workers 1':34s} --workers 2")
         for name, by in rows.items():
             print(f"{name:16s} {by[1]:34s} {by[2]}")
