@@ -29,7 +29,7 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml): 23 min on the 2-core machine it
+	# the paper's comparison at laptop scale (configs/study.yaml): 20 min on the 2-core machine it
 	# was measured on, where the solves run best as two single-threaded workers and the rest as
 	# one process whose kernels use both cores
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values

@@ -65,9 +65,11 @@ ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or p
 # atomics on counters both threads share; without them the solves took 0.5x to 1.0x the time
 # (most on a contended machine), the same values bit for bit
 KERNEL = dict(cache=True, error_model=ERRORS, _nrt=False)
-# A node update is one function, its helpers inlined (inline="always"): a call passes each array
-# as a dozen scalars. Measured against calls: 0.75x the time on the paper's window, 0.81x on the
-# door room, 0.78x for TTC, the same values bit for bit; the sweep compiles in 44 s, not 17 (once)
+# A node update is one function, every helper it calls inlined (inline="always"): a call passes
+# each array as a dozen scalars, and kernels loaded from numba's cache ran 1.2x to 1.65x slower
+# than freshly compiled ones while a few helpers (clearance_at, goal_hit_fraction, the wall
+# checks) were still calls; the same values bit for bit. The sweep compiles in about 75 s (once
+# per source version, kernel_cache.py)
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -84,7 +86,7 @@ def _norm(a, b):
     return np.sqrt(a * a + b * b)
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def clearance_at(clear, lo, step, px, py):
     """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
     nx, ny = clear.shape
@@ -99,7 +101,7 @@ def clearance_at(clear, lo, step, px, py):
     return min(c, box)
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _clearance_gradient(clear, ix, iy, step):
     """Central-difference gradient of the clearance field at a node."""
     nx, ny = clear.shape
@@ -110,7 +112,7 @@ def _clearance_gradient(clear, ix, iy, step):
     return gx, gy
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def goal_hit_fraction(x, y, px, py, gx, gy, r):
     """Smallest t in [0, 1] where segment (x, y) -> (px, py) meets the goal disc; -1 if never."""
     dx, dy, ox, oy = px - x, py - y, x - gx, y - gy
@@ -371,7 +373,7 @@ def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
         slab[47 if side_y > 0 else 48] = _corner_slope(weights[32:36], dx, dy - side_y) / step[1]
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _doomed(clear, ix, iy, step, vel, cos, sin, c_foot, par):
     """True if the robot cannot keep off the nearest wall: its speed toward it, the disturbance's
     added, cannot be braked within the foot's clearance, or, slower than the disturbance, it is
@@ -433,7 +435,7 @@ def _v_row(slab, q, k, fv):
     return (1.0 - fv) * slab[49 + 3 * q + k] + fv * slab[50 + 3 * q + k]
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _calm_game(slab, w_self, k_self, tab, iv, ttc):
     """_game without an xy disturbance."""
     tau = tab[iv, T_TAU]
@@ -503,7 +505,7 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self, sided):
     return best
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
     """Hit time (TTC) or cap (TTR) if the step leaves free space when the disturbance moves its
     foot by r (m) toward the nearest wall; -1 if it stays free.
@@ -521,7 +523,7 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
     return t * tau
 
 
-@numba.njit(**KERNEL)
+@numba.njit(inline="always", **KERNEL)
 def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
     """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space when the
     disturbance moves its points toward the wall, from r0 (m) at its start to r1 at its end."""
@@ -920,8 +922,9 @@ def _sweep_quadrant(
 ):
     """Gauss-Seidel sweep of the given phi slices in the xy order (sx, sy); returns the max change.
 
-    A node is skipped when no node it reads (within reach, v +- 1, one heading bit away; see
-    heading_bits) changed by more than lock_eps: its update would not change by more either.
+    A node is skipped when no node it reads (ahead of it within reach, v +- 1, one heading bit
+    away; see _near_changes, heading_bits) changed by more than lock_eps: its update would not
+    change by more either.
     dirty_* hold per x, y, v row the bits of the headings that changed.
     """
     nx, ny, nv, nphi = values.shape

@@ -18,7 +18,10 @@ from pipelines.store import Artifact, Store
 # unchanged (values move by under the 0.01 s tolerance); compute-values 7: a sweep's second
 # phase sees the first phase's changes (values move by under 0.005 s); evaluate 7: units of 3
 # tasks (were 10); compute-values 9: speeds outside [0, v_max] that no update reads are not
-# swept and take the nearest speed's values (the others move by under the 0.01 s tolerance).
+# swept and take the nearest speed's values (the others move by under the 0.01 s tolerance);
+# compute-values 10: rows wake only for changes ahead of their quadrant's headings, headings
+# split by half-open quarter turns (values move by about the tolerance), and no push along an
+# axis where the value falls both ways (up to 0.07 s lower at ridges).
 VERSIONS = {"compute-values": 10, "generate": 6, "train": 1, "evaluate": 8}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
