@@ -6,7 +6,10 @@ a temporary worktree; a worker process imports each tree's package and solves on
 the requests alternate, so both see the same minutes of a machine whose speed drifts (the minimum
 and the median of each are printed). One process per tree: two versions of the same kernels
 compiled in one process share their symbols' names, and one version's calls then ran the
-other's code (both revisions timed the same, whichever compiled first).
+other's code (both revisions timed the same, whichever compiled first). Both are timed as users
+run them, from numba's kernel cache: a first process per tree compiles into it, and the timed
+workers load from it (a kernel loaded from the cache ran up to 1.65x slower than the same kernel
+freshly compiled while some of its helpers were calls).
 """
 
 from __future__ import annotations
@@ -88,12 +91,18 @@ def main() -> None:
             ["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(root), args.rev],
             check=True,
         )
-        workers = {args.rev: Worker(root), "this tree": Worker(HERE.parent)}
+        trees = {args.rev: root, "this tree": HERE.parent}
+        for tree in trees.values():  # fill each tree's kernel cache
+            w = Worker(tree)
+            for name in args.cases:
+                w.solve(name)
+            w.close()
+        workers = {k: Worker(tree) for k, tree in trees.items()}
         try:
             print(f"{args.rev}: {root}", flush=True)
             for name in args.cases:
                 for w in workers.values():
-                    w.solve(name)  # compile
+                    w.solve(name)  # load the kernels
                 times = {k: [] for k in workers}
                 for r in range(args.rounds):
                     for k in list(workers)[:: 1 if r % 2 else -1]:
