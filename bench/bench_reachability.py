@@ -33,9 +33,9 @@ def rooms(xs, ys, width, height, wall=0.2, door=1.0):
 def repeated(solve, n=3):
     """The last of n solves and the min and median of their seconds (one solve is at the mercy
     of a machine whose speed drifts by tens of percent from minute to minute)."""
-    seconds, vf = [], None
+    seconds = []
     for _ in range(n):
-        vf = None  # freed first: the memory figure is one solve's
+        vf = None  # the last solve freed first: the memory figure is one solve's
         vf = solve()
         seconds.append(vf.stats["seconds"])
     return vf, min(seconds), float(np.median(seconds))

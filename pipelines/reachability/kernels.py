@@ -936,7 +936,7 @@ def _sweep_quadrant(
     whole_rows = par[MODE] == TTR
     reads = np.uint64(0)  # the headings this quadrant's updates read: its own and one beyond
     for d in range(count):
-        reads |= np.uint64(1) << np.uint64(slices[d] // per_bit)
+        reads |= _heading_bit(slices[d], per_bit)
     reads = _spread(reads, n_bits)
     change = 0.0
     for a in range(nx):
@@ -957,7 +957,7 @@ def _sweep_quadrant(
                 changed = np.uint64(0)
                 for d in range(count):
                     ip = slices[count - 1 - d] if reverse else slices[d]
-                    bit = np.uint64(1) << np.uint64(ip if per_bit == 1 else ip // per_bit)
+                    bit = _heading_bit(ip, per_bit)
                     if not redo & bit:
                         continue
                     old = values[ix, iy, iv, ip]
@@ -990,6 +990,12 @@ def _sweep_quadrant(
                     change = max(change, abs(new - old))
                 dirty_cur[ix, iy, iv] |= changed
     return change
+
+
+@numba.njit(inline="always", **KERNEL)
+def _heading_bit(ip, per_bit):
+    """The change-mask bit of phi slice ip (per_bit slices a bit)."""
+    return np.uint64(1) << np.uint64(ip if per_bit == 1 else ip // per_bit)
 
 
 @numba.njit(inline="always", **KERNEL)

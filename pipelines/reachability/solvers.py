@@ -76,14 +76,14 @@ def _quadrants(grid: StateGrid):
     parallel (kernels.PHASES) take as long as each other.
     """
     phi = grid.axes[3]
+    signs = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int64)  # each quadrant's xy order
     quarter = np.floor(np.mod(phi, 2 * np.pi) / (0.5 * np.pi) + 1e-9).astype(np.int64) % 4
-    # quarter turn 0, 1, 2, 3 moves toward +x +y, -x +y, -x -y, +x -y: swept from the far side
-    sx, sy = np.array([-1, 1, 1, -1])[quarter], np.array([-1, -1, 1, 1])[quarter]
-    signs = np.array([[-1, -1], [1, -1], [-1, 1], [1, 1]], np.int64)
+    # quarter turns 0 to 3 head toward +x +y, -x +y, -x -y, +x -y: swept from the far side
+    quadrant = np.array([0, 1, 3, 2])[quarter]
     slices = np.full((4, len(phi)), -1, np.int64)
     counts = np.zeros(4, np.int64)
-    for q, (a, b) in enumerate(signs):
-        members = np.flatnonzero((sx == a) & (sy == b))
+    for q in range(4):
+        members = np.flatnonzero(quadrant == q)
         slices[q, : len(members)] = members
         counts[q] = len(members)
     return slices, counts, signs
