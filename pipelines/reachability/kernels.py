@@ -57,6 +57,9 @@ H_COS, H_SIN, H_ARC, H_MIX, N_HEAD = 0, 1, 2, 18, 34
 # made convergence creep
 N_LATTICE = 7
 TTR, TTC = 0.0, 1.0
+# step layout (float64 array): the grid spacing along x, y, v, phi, then 1 / spacing along x, y
+# (a multiplication where the kernels map positions to cells: divisions held up each update)
+INV_X, INV_Y = 4, 5
 AT_CAP = -2.0  # _fill_slab's answer when every corner it read is at the cap
 WALL_ZONE_CELLS = 3.0  # nodes nearer a wall or the grid edge (cells) check their short step
 ERRORS = "numpy"  # divisions without zero checks (every divisor is checked or positive): 4% faster
@@ -72,10 +75,17 @@ KERNEL = dict(cache=True, error_model=ERRORS, _nrt=False)
 # per source version, kernel_cache.py)
 
 
+def steps(spacing) -> np.ndarray:
+    """The kernels' step array for a grid of this spacing (see INV_X)."""
+    spacing = np.asarray(spacing, np.float64)
+    return np.concatenate([spacing, 1.0 / spacing[:2]])
+
+
 @numba.njit(inline="always", **KERNEL)
-def _cell(q, lo, h, n):
-    """Cell index (clamped to the grid) and fraction of coordinate q on an axis of n nodes."""
-    f = (q - lo) / h
+def _cell(q, lo, inv_h, n):
+    """Cell index (clamped to the grid) and fraction of coordinate q on an axis of n nodes,
+    1 / inv_h apart."""
+    f = (q - lo) * inv_h
     j = min(max(int(np.floor(f)), 0), n - 2)
     return j, min(max(f - j, 0.0), 1.0)
 
@@ -90,8 +100,8 @@ def _norm(a, b):
 def clearance_at(clear, lo, step, px, py):
     """Bilinear clearance at (px, py), also bounded by the distance to the grid edge (a wall)."""
     nx, ny = clear.shape
-    jx, tx = _cell(px, lo[0], step[0], nx)
-    jy, ty = _cell(py, lo[1], step[1], ny)
+    jx, tx = _cell(px, lo[0], step[INV_X], nx)
+    jy, ty = _cell(py, lo[1], step[INV_Y], ny)
     c = (1.0 - tx) * ((1.0 - ty) * clear[jx, jy] + ty * clear[jx, jy + 1]) + tx * (
         (1.0 - ty) * clear[jx + 1, jy] + ty * clear[jx + 1, jy + 1]
     )
@@ -293,12 +303,13 @@ def _fill_slab(
     toward -x and -y are those toward +x and +y).
     """
     nx, ny, _, nphi = values.shape
-    jx, tx = _cell(px, lo[0], step[0], nx)
-    jy, ty = _cell(py, lo[1], step[1], ny)
+    jx, tx = _cell(px, lo[0], step[INV_X], nx)
+    jy, ty = _cell(py, lo[1], step[INV_Y], ny)
     if not _corner_weights(free, clear, jx, jy, tx, ty, doomed, weights):
         return -1.0, False
     # the neighbour cells' weights (12:24 along x, 24:36 along y), where the disc reaches them
-    side_x, side_y = _side(jx, tx, r / step[0], nx), _side(jy, ty, r / step[1], ny)
+    hx, hy = step[INV_X], step[INV_Y]
+    side_x, side_y = _side(jx, tx, r * hx, nx), _side(jy, ty, r * hy, ny)
     if side_x != 0 and not _corner_weights(
         free, clear, jx + side_x, jy, 0.5 - 0.5 * side_x, ty, doomed, weights[12:]
     ):
@@ -314,7 +325,6 @@ def _fill_slab(
     w0, w1, w2, w3 = weights[0], weights[1], weights[2], weights[3]
     gx0, gx1, gx2, gx3 = weights[4], weights[5], weights[6], weights[7]
     gy0, gy1, gy2, gy3 = weights[8], weights[9], weights[10], weights[11]
-    hx, hy = 1.0 / step[0], 1.0 / step[1]
     lowest = np.inf
     for k in range(3):
         kv = bv + k
@@ -341,10 +351,10 @@ def _fill_slab(
             sy = (gy0 * v00 + gy1 * v10 + gy2 * v01 + gy3 * v11) * hy
             slab[9 + e], slab[18 + e], slab[27 + e], slab[36 + e] = sx, sx, sy, sy
             if side_x != 0:
-                out = _slope(values, weights[16:20], jx + side_x, jy, kv, jp) / step[0]
+                out = _slope(values, weights[16:20], jx + side_x, jy, kv, jp) * hx
                 slab[(9 if side_x > 0 else 18) + e] = out
             if side_y != 0:
-                out = _slope(values, weights[32:36], jx, jy + side_y, kv, jp) / step[1]
+                out = _slope(values, weights[32:36], jx, jy + side_y, kv, jp) * hy
                 slab[(27 if side_y > 0 else 36) + e] = out
     if lowest >= cap and not doomed:
         return AT_CAP, False
@@ -364,13 +374,17 @@ def _corner_slope(w, dx, dy):
 def _own_slopes(dx, dy, side_x, side_y, step, weights, slab):
     """The node's own weight in the four slopes (slab[45:49]: +x, -x, +y, -y; m^-1), for a node
     at corner (dx, dy) of the foot's cell."""
-    sx = _corner_slope(weights[4:8], dx, dy) / step[0]
-    sy = _corner_slope(weights[8:12], dx, dy) / step[1]
+    sx = _corner_slope(weights[4:8], dx, dy) * step[INV_X]
+    sy = _corner_slope(weights[8:12], dx, dy) * step[INV_Y]
     slab[45], slab[46], slab[47], slab[48] = sx, sx, sy, sy
     if side_x != 0:
-        slab[45 if side_x > 0 else 46] = _corner_slope(weights[16:20], dx - side_x, dy) / step[0]
+        slab[45 if side_x > 0 else 46] = (
+            _corner_slope(weights[16:20], dx - side_x, dy) * step[INV_X]
+        )
     if side_y != 0:
-        slab[47 if side_y > 0 else 48] = _corner_slope(weights[32:36], dx, dy - side_y) / step[1]
+        slab[47 if side_y > 0 else 48] = (
+            _corner_slope(weights[32:36], dx, dy - side_y) * step[INV_Y]
+        )
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -436,6 +450,17 @@ def _v_row(slab, q, k, fv):
 
 
 @numba.njit(inline="always", **KERNEL)
+def _repeats(tab, iv, ai):
+    """True if acceleration ai's foot is the last one's (the speed clipped at a bound of v: at
+    rest braking is standing still, at v_max speeding up is cruising)."""
+    return (
+        ai > 0
+        and tab[iv, T_KA + ai] == tab[iv, T_KA + ai - 1]
+        and tab[iv, T_FA + ai] == tab[iv, T_FA + ai - 1]
+    )
+
+
+@numba.njit(inline="always", **KERNEL)
 def _calm_game(slab, w_self, k_self, tab, iv, ttc):
     """_game without an xy disturbance."""
     tau = tab[iv, T_TAU]
@@ -448,6 +473,8 @@ def _calm_game(slab, w_self, k_self, tab, iv, ttc):
         p2 = (1.0 - fp) * slab[6 + m] + fp * slab[7 + m]
         w_phi = w_self * _row_weight(1, m, fp)
         for ai in range(3):
+            if _repeats(tab, iv, ai):
+                continue
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             lo_v, hi_v = (p0, p1) if k == 0 else (p1, p2)
@@ -482,6 +509,8 @@ def _game(slab, w_self, k_self, tab, iv, ttc, r, v_self, sided):
         _phi_rows(slab, m, fp, 0, 5)
         slopes = False  # this column's slopes (_phi_rows 1 to 4) not yet interpolated
         for ai in range(3):
+            if _repeats(tab, iv, ai):
+                continue
             k = int(tab[iv, T_KA + ai])
             fv = tab[iv, T_FA + ai]
             own = w_phi * _row_weight(k_self, k, fv)  # the candidate's weight on the node's entry
@@ -527,7 +556,7 @@ def _blocked_step(clear, lo, step, x, y, px, py, ttc, cap, tau, r):
 def _path_blocked(clear, lo, step, x, y, px, py, r0, r1):
     """True if the segment (x, y) -> (px, py), sampled every half cell, leaves free space when the
     disturbance moves its points toward the wall, from r0 (m) at its start to r1 at its end."""
-    n = int(np.ceil(2.0 * max(abs(px - x) / step[0], abs(py - y) / step[1]))) + 1
+    n = int(np.ceil(2.0 * max(abs(px - x) * step[INV_X], abs(py - y) * step[INV_Y]))) + 1
     for i in range(1, n + 1):
         f = i / n
         margin = r0 + f * (r1 - r0)
@@ -593,8 +622,8 @@ def _lattice_step(
     span = room - r  # the path, moved by up to r, stays within room of the node if within span
     far = max((mx - x) ** 2 + (my - y) ** 2, (px - x) ** 2 + (py - y) ** 2)
     nx, ny = free.shape
-    jx, tx = _cell(px, lo[0], step[0], nx)
-    jy, ty = _cell(py, lo[1], step[1], ny)
+    jx, tx = _cell(px, lo[0], step[INV_X], nx)
+    jy, ty = _cell(py, lo[1], step[INV_Y], ny)
     v00, v10 = values[jx, jy, jv, jp], values[jx + 1, jy, jv, jp]
     v01, v11 = values[jx, jy + 1, jv, jp], values[jx + 1, jy + 1, jv, jp]
     if tau + min(min(v00, v10), min(v01, v11)) >= bound:
@@ -618,11 +647,11 @@ def _lattice_step(
         return cap
     if r > 0.0:
         if near_wall:
-            sx = _dot4(weights, 4, v00, v10, v01, v11) / step[0]
-            sy = _dot4(weights, 8, v00, v10, v01, v11) / step[1]
+            sx = _dot4(weights, 4, v00, v10, v01, v11) * step[INV_X]
+            sy = _dot4(weights, 8, v00, v10, v01, v11) * step[INV_Y]
         else:
-            sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) / step[0]
-            sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) / step[1]
+            sx = ((1.0 - ty) * (v10 - v00) + ty * (v11 - v01)) * step[INV_X]
+            sy = ((1.0 - tx) * (v01 - v00) + tx * (v11 - v10)) * step[INV_Y]
         rest += r * _norm(sx, sy)
     if not own:
         return rest
@@ -865,12 +894,11 @@ def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows, sx, 
     """
     nx, ny, nv = dirty_prev.shape
     bv = min(max(iv - 1, 0), nv - 3)
-    x0, x1 = (ix - 1, ix + r) if sx < 0 else (ix - r, ix + 1)
-    y0, y1 = (iy - 1, iy + r) if sy < 0 else (iy - r, iy + 1)
+    x0, x1, y0, y1 = _read_box(ix, iy, r, sx, sy, nx, ny)
     full = _all_bits(n_bits)
     bits = np.uint64(0)
-    for a in range(max(x0, 0), min(x1 + 1, nx)):
-        for b in range(max(y0, 0), min(y1 + 1, ny)):
+    for a in range(x0, x1):
+        for b in range(y0, y1):
             for k in range(min(bv, max(iv - 1, 0)), max(bv + 3, min(iv + 2, nv))):
                 bits |= (dirty_prev[a, b, k] | dirty_cur[a, b, k]) & reads
                 if whole_rows and bits:
@@ -878,6 +906,28 @@ def _near_changes(dirty_prev, dirty_cur, ix, iy, iv, r, n_bits, whole_rows, sx, 
             if bits == reads:  # every heading read: no need to read on
                 return _spread(bits, n_bits)
     return _spread(bits, n_bits)
+
+
+@numba.njit(inline="always", **KERNEL)
+def _read_box(ix, iy, r, sx, sy, nx, ny):
+    """The xy columns [x0, x1) x [y0, y1) that the updates at (ix, iy) of a quadrant swept in
+    the order sx, sy read: up to r ahead (against the sweep order), one behind."""
+    x0, x1 = (ix - 1, ix + r) if sx < 0 else (ix - r, ix + 1)
+    y0, y1 = (iy - 1, iy + r) if sy < 0 else (iy - r, iy + 1)
+    return max(x0, 0), min(x1 + 1, nx), max(y0, 0), min(y1 + 1, ny)
+
+
+@numba.njit(inline="always", **KERNEL)
+def _box_changed(columns_prev, columns_cur, ix, iy, r, sx, sy, reads):
+    """True if a column _read_box gives holds a change in a heading of `reads` in any v row (the
+    per-column unions of the change maps): else no row at (ix, iy) need be redone."""
+    nx, ny = columns_prev.shape
+    x0, x1, y0, y1 = _read_box(ix, iy, r, sx, sy, nx, ny)
+    for a in range(x0, x1):
+        for b in range(y0, y1):
+            if (columns_prev[a, b] | columns_cur[a, b]) & reads:
+                return True
+    return False
 
 
 @numba.njit(inline="always", **KERNEL)
@@ -916,6 +966,8 @@ def _sweep_quadrant(
     reverse,
     dirty_prev,
     dirty_cur,
+    columns_prev,
+    columns_cur,
     lock_eps,
     slab,
     weights,
@@ -925,7 +977,8 @@ def _sweep_quadrant(
     A node is skipped when no node it reads (ahead of it within reach, v +- 1, one heading bit
     away; see _near_changes, heading_bits) changed by more than lock_eps: its update would not
     change by more either.
-    dirty_* hold per x, y, v row the bits of the headings that changed.
+    dirty_* hold per x, y, v row the bits of the headings that changed, columns_* their unions
+    over v (an x, y column whose box holds no change is passed over without reading its rows).
     """
     nx, ny, nv, nphi = values.shape
     reach = int(par[REACH])
@@ -943,7 +996,9 @@ def _sweep_quadrant(
         ix = a if sx > 0 else nx - 1 - a
         for b in range(ny):
             iy = b if sy > 0 else ny - 1 - b
-            if not active[ix, iy]:
+            if not active[ix, iy] or not _box_changed(
+                columns_prev, columns_cur, ix, iy, reach, sx, sy, reads
+            ):
                 continue
             for c in range(nv):
                 iv = nv - 1 - c if reverse else c
@@ -989,6 +1044,7 @@ def _sweep_quadrant(
                             redo |= _spread(bit, n_bits)
                     change = max(change, abs(new - old))
                 dirty_cur[ix, iy, iv] |= changed
+                columns_cur[ix, iy] |= changed
     return change
 
 
@@ -1003,6 +1059,18 @@ def heading_bits(nphi):
     """Headings per bit of a change mask, and the bits used: one heading a bit up to 64."""
     per_bit = (nphi + 63) // 64
     return per_bit, (nphi + per_bit - 1) // per_bit
+
+
+@numba.njit(cache=True, error_model=ERRORS)
+def _column_unions(rows):
+    """Per x, y: the union of the change bits of its v rows."""
+    nx, ny, nv = rows.shape
+    columns = np.zeros((nx, ny), np.uint64)
+    for ix in range(nx):
+        for iy in range(ny):
+            for iv in range(nv):
+                columns[ix, iy] |= rows[ix, iy, iv]
+    return columns
 
 
 # Quadrants that share no heading boundary, swept together: (0, 3) then (1, 2) (see _quadrants).
@@ -1040,9 +1108,11 @@ def sweep(
     changes = np.zeros(4)
     scratch = np.empty((4, 100))  # per quadrant: the slab (64) and the corner weights (36)
     seen = dirty_prev.copy()  # the second phase also sees the first one's changes
+    columns_cur = np.zeros((4,) + dirty_prev.shape[:2], np.uint64)
     for phase in range(2):
         if phase == 1:
             seen |= dirty_cur[PHASES[0, 0]] | dirty_cur[PHASES[0, 1]]
+        columns_seen = _column_unions(seen)
         for j in numba.prange(2):
             q = PHASES[phase, j]
             changes[q] = _sweep_quadrant(
@@ -1064,6 +1134,8 @@ def sweep(
                 reverse,
                 seen,
                 dirty_cur[q],
+                columns_seen,
+                columns_cur[q],
                 lock_eps,
                 scratch[q, :64],
                 scratch[q, 64:],

@@ -255,7 +255,8 @@ def _first_dirty(grid, values, room, par) -> np.ndarray:
 def _iterate(grid, values, active, free, clear, par, tol, max_iterations):
     """Sweep until the max change is at most tol; returns the stats dict."""
     slices, counts, signs = _quadrants(grid)
-    lo, step, tab, room = grid.lo_array, grid.spacing, step_table(grid, par), _room(grid, clear)
+    lo, step = grid.lo_array, kernels.steps(grid.spacing)
+    tab, room = step_table(grid, par), _room(grid, clear)
     heads = heading_table(grid, tab)
     par[kernels.REACH] = max(reach_cells(tab, step, par), 1)
     # per x, y, v row: the bits of the headings that changed last iteration (kernels.heading_bits)
@@ -334,7 +335,7 @@ def solve_ttr(
             f"goal ({gx:.2f}, {gy:.2f}) is outside the grid x [{grid.lo[0]}, {grid.hi[0]}], "
             f"y [{grid.lo[1]}, {grid.hi[1]}]"
         )
-    goal_clear = kernels.clearance_at(clear, grid.lo_array, grid.spacing, gx, gy)
+    goal_clear = kernels.clearance_at(clear, grid.lo_array, kernels.steps(grid.spacing), gx, gy)
     nearest = tuple(
         np.clip(
             np.round((np.array([gx, gy]) - grid.lo_array[:2]) / grid.spacing[:2]).astype(int),

@@ -21,8 +21,10 @@ from pipelines.store import Artifact, Store
 # swept and take the nearest speed's values (the others move by under the 0.01 s tolerance);
 # compute-values 10: rows wake only for changes ahead of their quadrant's headings, headings
 # split by half-open quarter turns (values move by about the tolerance), and no push along an
-# axis where the value falls both ways (up to 0.07 s lower at ridges).
-VERSIONS = {"compute-values": 10, "generate": 6, "train": 1, "evaluate": 8}
+# axis where the value falls both ways (up to 0.07 s lower at ridges); compute-values 11: cells
+# found by multiplying by 1 / spacing, not dividing (the same where the spacing is a power of
+# two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node).
+VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
