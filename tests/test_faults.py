@@ -34,8 +34,21 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _start_stage(tmp_path) -> tuple[subprocess.Popen, list[int]]:
-    """A stage process running 6 slow units on 2 workers, once both workers have started one."""
+# In the stage process: Ctrl-C taken by a thread other than the main one, once both workers run
+# a unit (the kernel hands a process's signal to any of its threads that does not block it)
+SIGINT_ON_A_THREAD = """
+import os, threading, time
+def _interrupt(marker):
+    while not os.path.exists(marker) or len(open(marker).read().split()) < 2:
+        time.sleep(0.1)
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+threading.Thread(target=_interrupt, args=(MARKER,), daemon=True).start()
+"""
+
+
+def _start_stage(tmp_path, prelude: str = "") -> tuple[subprocess.Popen, list[int]]:
+    """A stage process running 6 slow units on 2 workers, once both workers have started one
+    (prelude: code the stage runs first, MARKER the file the units write their pids to)."""
     (tmp_path / "slow.py").write_text(
         textwrap.dedent("""
         import os, time
@@ -52,10 +65,12 @@ def _start_stage(tmp_path) -> tuple[subprocess.Popen, list[int]]:
         from pipelines.stages.units import Unit, run_units
         from pipelines.store import Store
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # as the CLI does
+        MARKER = {str(tmp_path / "pids")!r}
+        {{prelude}}
         art = Store({str(tmp_path / "ws")!r}).artifact("generate", {{}}, {{}}, 1)
-        units = [Unit(f"u{{i}}", {{"marker": {str(tmp_path / "pids")!r}}}) for i in range(6)]
+        units = [Unit(f"u{{i}}", {{"marker": MARKER}}) for i in range(6)]
         run_units(unit, art, units, workers=2, progress=False)
-    """)
+    """).replace("{prelude}", prelude)
     stage = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
     pids_file = tmp_path / "pids"
     deadline = time.time() + 60
@@ -70,12 +85,14 @@ def _pids(path) -> list[int]:
     return [int(p) for p in path.read_text().split()] if path.exists() else []
 
 
-@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM", "Ctrl-C"])
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM", "Ctrl-C", "Ctrl-C on a thread"])
 def test_a_stopped_stage_ends_its_workers_and_starts_no_queued_unit(tmp_path, how):
-    stage, workers = _start_stage(tmp_path)
+    stage, workers = _start_stage(
+        tmp_path, SIGINT_ON_A_THREAD if how == "Ctrl-C on a thread" else ""
+    )
     if how == "Ctrl-C":  # the terminal sends SIGINT to the whole foreground process group
         os.killpg(stage.pid, signal.SIGINT)
-    else:
+    elif how != "Ctrl-C on a thread":  # that one the stage sends itself
         stage.send_signal(getattr(signal, how))
     stage.wait(timeout=15)  # at once, not after the running units' 120 s
     deadline = time.time() + 15

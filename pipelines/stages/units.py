@@ -164,9 +164,14 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
             initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // workers)),
         ) as pool:
             futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
+            pending = set(futures)
             try:
-                for fut in cf.as_completed(futures):
-                    yield futures[fut], fut.result()
+                while pending:
+                    # timed: a Ctrl-C the kernel hands to another of this process's threads
+                    # (the pool's) is only raised here once the main thread wakes
+                    done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+                    for fut in done:
+                        yield futures[fut], fut.result()
             except BaseException:
                 _stop(pool)
                 raise
