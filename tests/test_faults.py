@@ -65,6 +65,8 @@ def _start_stage(tmp_path, prelude: str = "") -> tuple[subprocess.Popen, list[in
         from pipelines.stages.units import Unit, run_units
         from pipelines.store import Store
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # as the CLI does
+        import faulthandler
+        faulthandler.register(signal.SIGUSR1, all_threads=True)  # _wait_for's report
         MARKER = {str(tmp_path / "pids")!r}
         {{prelude}}
         art = Store({str(tmp_path / "ws")!r}).artifact("generate", {{}}, {{}}, 1)
@@ -81,6 +83,18 @@ def _start_stage(tmp_path, prelude: str = "") -> tuple[subprocess.Popen, list[in
     return stage, workers
 
 
+def _wait_for(stage: subprocess.Popen, seconds: float) -> None:
+    """Wait for the stage to end; if it does not, have it print every thread's stack (to the
+    test's captured stderr) and end it, then fail."""
+    try:
+        stage.wait(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        stage.send_signal(signal.SIGUSR1)
+        time.sleep(2.0)
+        os.killpg(stage.pid, signal.SIGKILL)
+        raise
+
+
 def _pids(path) -> list[int]:
     return [int(p) for p in path.read_text().split()] if path.exists() else []
 
@@ -94,7 +108,7 @@ def test_a_stopped_stage_ends_its_workers_and_starts_no_queued_unit(tmp_path, ho
         os.killpg(stage.pid, signal.SIGINT)
     elif how != "Ctrl-C on a thread":  # that one the stage sends itself
         stage.send_signal(getattr(signal, how))
-    stage.wait(timeout=15)  # at once, not after the running units' 120 s
+    _wait_for(stage, 15)  # at once, not after the running units' 120 s
     deadline = time.time() + 15
     while time.time() < deadline and any(_alive(p) for p in workers):
         time.sleep(0.2)
