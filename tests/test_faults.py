@@ -65,6 +65,9 @@ def _start_stage(tmp_path, prelude: str = "") -> tuple[subprocess.Popen, list[in
         from pipelines.stages.units import Unit, run_units
         from pipelines.store import Store
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # as the CLI does
+        # Ctrl-C's default, as in a terminal's foreground job: a shell starts background jobs,
+        # and what they start (pytest run by `cmd &`), with SIGINT ignored
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         import faulthandler
         faulthandler.register(signal.SIGUSR1, all_threads=True)  # _wait_for's report
         MARKER = {str(tmp_path / "pids")!r}
