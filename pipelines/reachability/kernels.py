@@ -1108,11 +1108,12 @@ def sweep(
     changes = np.zeros(4)
     scratch = np.empty((4, 100))  # per quadrant: the slab (64) and the corner weights (36)
     seen = dirty_prev.copy()  # the second phase also sees the first one's changes
+    columns_seen = _column_unions(dirty_prev)
     columns_cur = np.zeros((4,) + dirty_prev.shape[:2], np.uint64)
     for phase in range(2):
         if phase == 1:
             seen |= dirty_cur[PHASES[0, 0]] | dirty_cur[PHASES[0, 1]]
-        columns_seen = _column_unions(seen)
+            columns_seen |= columns_cur[PHASES[0, 0]] | columns_cur[PHASES[0, 1]]
         for j in numba.prange(2):
             q = PHASES[phase, j]
             changes[q] = _sweep_quadrant(

@@ -49,7 +49,7 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (11, "6754f8ccec06"),
+    "compute-values": (11, "7e8d628366e8"),
     "generate": (6, "52ddf107d324"),
     "train": (1, "07d5e7d8a113"),
     "evaluate": (8, "54b49a05d8b8"),
