@@ -25,6 +25,7 @@ import argparse
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +81,6 @@ def solve_timer(solve):
 def sweep_timer(solve, iteration: int):
     """A function timing iteration `iteration`'s sweep of a solve, from its inputs captured in a
     first solve (which compiles)."""
-    import time
-
     from pipelines.reachability import solvers
 
     kernels, captured, seen = solvers.kernels, [], [0]
