@@ -16,7 +16,8 @@ freshly compiled while some of its helpers were calls).
 in a first solve (every array copied afresh before each timed run), on --threads numba threads.
 Its minimum moves far less with the machine's speed than a whole solve's (round 14: two kernel
 variants measured 1.05x and 1.12x a baseline in iteration 3, alike on the door room and the
-paper window, where whole solves of the same trees read 0.8x to 1.1x from run to run).
+paper window, where whole solves of the first against the baseline read 0.82x and 1.11x in two
+runs).
 """
 
 from __future__ import annotations
