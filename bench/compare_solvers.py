@@ -79,6 +79,11 @@ def solve_timer(solve):
     return lambda: solve().stats["seconds"]
 
 
+def _fresh(args) -> list:
+    """The arguments with every array copied (a sweep writes into its inputs)."""
+    return [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+
+
 def sweep_timer(solve, iteration: int):
     """A function timing iteration `iteration`'s sweep of a solve, from its inputs captured in a
     first solve (which compiles)."""
@@ -89,7 +94,7 @@ def sweep_timer(solve, iteration: int):
 
     def capture(*args):
         if seen[0] == iteration:
-            captured.append([a.copy() if isinstance(a, np.ndarray) else a for a in args])
+            captured.append(_fresh(args))
         seen[0] += 1
         return sweep(*args)
 
@@ -102,7 +107,7 @@ def sweep_timer(solve, iteration: int):
         raise SystemExit(f"--sweep {iteration}: the solve ended after {seen[0]} iterations")
 
     def timed() -> float:
-        args = [a.copy() if isinstance(a, np.ndarray) else a for a in captured[0]]
+        args = _fresh(captured[0])
         start = time.perf_counter()
         sweep(*args)
         return time.perf_counter() - start
