@@ -17,7 +17,8 @@ import numpy as np
 from pipelines.config import load_config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.evaluate import drive, load_model, make_agent, training_sample
+from pipelines.stages.common import load_model
+from pipelines.stages.evaluate import drive, make_agent, training_sample
 from pipelines.stages.plan import make_plan
 from pipelines.store import MODEL_FILE, Store
 

@@ -220,6 +220,21 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
+class DaggerConfig:
+    """dagger: aggregation rounds after train (Ross et al. 2011): the network drives the training
+    tasks, the expert labels every state it visits, the network is retrained on all the data."""
+
+    rounds: int = _f(0, 0, 100, "aggregation rounds after train (0: none)")
+    heads: list = _f(["wayptnav"], doc="the heads that get rounds: wayptnav | e2e")
+    beta: float = _f(
+        0.0, 0.0, 1.0, "round 1's chance per replan that the expert's plan is followed instead"
+    )
+    beta_decay: float = _f(0.5, 0.0, 1.0, "round r follows the expert at beta * beta_decay^(r-1)")
+    epochs: int = _f(4, 1, 100000, "epochs of each retrain, warm-started from the last round")
+    seed: int = _f(0, 0)
+
+
+@dataclass(frozen=True)
 class EvaluateConfig:
     """evaluate: closed-loop navigation in held-out buildings."""
 
@@ -251,6 +266,7 @@ class Config:
     values: ValuesConfig = field(default_factory=ValuesConfig)
     generate: GenerateConfig = field(default_factory=GenerateConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     source: str = field(default="<defaults>", compare=False)
 
@@ -282,6 +298,7 @@ CHOICES = {
     "train.heads": {"wayptnav", "e2e"},
     "train.backbone": {"small", "resnet50"},
     "train.split_by": {"episode", "building"},
+    "dagger.heads": {"wayptnav", "e2e"},
 }
 AGENT_KINDS = ("wayptnav", "e2e", "expert")  # evaluate.agents: <kind>-<expert>
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipelines.datasets import FEATURES
+from pipelines.datasets import FEATURES, normalization_stats, write_shard
 from pipelines.dynamics import to_robot_frame
 
 
@@ -30,6 +30,17 @@ def episode_samples(result, renderer, k: int, episode_id: int) -> dict:
         "state": states.astype(np.float32),
         "episode": np.full(len(replans), episode_id, np.int64),
         "step": np.array([r["step"] for r in replans], np.int32),
+    }
+
+
+def write_samples(path, rows: list[dict], attrs: dict) -> dict:
+    """Episodes' samples (episode_samples' columns) as one shard: its summary and statistics."""
+    columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+    info = write_shard(path, columns, attrs)
+    return {
+        "samples": int(len(columns["step"])),
+        "shard": info,
+        "stats": normalization_stats(columns),
     }
 
 

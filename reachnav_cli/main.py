@@ -213,6 +213,15 @@ def train(session, force):
 @cli.command()
 @FORCE
 @SCHEDULER
+@session_command
+def dagger(session, force, scheduler):
+    """DAgger rounds (dagger.rounds): the network drives, the expert labels its states, retrain."""
+    _stage("dagger", session, force, scheduler)
+
+
+@cli.command()
+@FORCE
+@SCHEDULER
 @click.option("--replot", is_flag=True, help="Redraw plots and report from metrics.json only.")
 @session_command
 def evaluate(session, force, scheduler, replot):
@@ -225,13 +234,14 @@ def evaluate(session, force, scheduler, replot):
 @SCHEDULER
 @session_command
 def run(session, force, scheduler):
-    """All four stages in order; finished ones are skipped in seconds.
+    """All stages in order (dagger only with dagger.rounds > 0); finished ones are skipped.
     Ends with each stage's time.
     """
     import time
 
     times = {}
-    for name in ("compute-values", "generate", "train", "evaluate"):
+    rounds = ["dagger"] if session.config.dagger.rounds else []
+    for name in ["compute-values", "generate", "train", *rounds, "evaluate"]:
         opts = {"scheduler": scheduler} if name != "train" else {}
         start = time.perf_counter()
         _stage(name, session, force, **opts)

@@ -281,7 +281,7 @@ class _Evil:
 
 
 def test_a_crafted_model_file_runs_nothing_when_evaluate_loads_it(tmp_path):
-    from pipelines.stages.evaluate import load_model
+    from pipelines.stages.common import load_model
 
     marker, path = tmp_path / "MARKER", tmp_path / "model.pt"
     path.write_bytes(pickle.dumps({"format": "reachnav.navnet", "x": _Evil(marker)}, protocol=2))

@@ -271,7 +271,7 @@ def test_a_dask_cluster_makes_the_same_artifacts(finished, tmp_path):
 
 
 def test_a_model_of_the_wrong_kind_or_format_fails_clearly(finished, tmp_path):
-    from pipelines.stages.evaluate import load_model
+    from pipelines.stages.common import load_model
     from pipelines.store import StoreError
 
     models = {

@@ -146,6 +146,14 @@ def _outcome_pct(records: Sequence[dict]) -> dict:
     }
 
 
+def learning_curve(rounds: Sequence[Mapping[str, Sequence[dict]]]) -> list[dict]:
+    """Per round (in order), the outcomes [interval] of each split's episodes ('test', 'train')."""
+    return [
+        {"round": r, **{split: _outcome_pct(eps) for split, eps in splits.items()}}
+        for r, splits in enumerate(rounds)
+    ]
+
+
 def network_agents(agents: Sequence[str]) -> list[str]:
     """The agents whose name does not start with 'expert-'; all of them when there is none."""
     nets = [a for a in agents if not str(a).startswith(EXPERT_PREFIX)]

@@ -96,6 +96,34 @@ def plot_success_vs_frequency(doc: Mapping, path) -> Path:
     return _save(fig, path)
 
 
+def plot_dagger_curve(doc: Mapping, path) -> Path:
+    """Success % [95% interval] by DAgger round, held-out (solid) and training tasks (dashed)."""
+    curve = doc["dagger_curve"]
+    cmap = plt.get_cmap("tab10")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, (agent, rows) in enumerate(curve.items()):
+        for split, style in (("test", "-o"), ("train", "--s")):
+            got = [r for r in rows if split in r]
+            if not got:
+                continue
+            xs = [r["round"] for r in got]
+            ys = np.array([r[split]["success_pct"] for r in got], float)
+            ci = np.array([r[split]["success_ci95_pct"] for r in got], float)
+            err = np.abs(ci.T - ys)
+            name = "held-out" if split == "test" else "training"
+            ax.errorbar(
+                xs, ys, err, fmt=style, color=cmap(i % 10), capsize=3, label=f"{agent}, {name}"
+            )
+    ax.set(
+        xlabel="DAgger round (0: the network trained on the expert's data)", ylabel="success (%)"
+    )
+    ax.set_ylim(0, 100)
+    ax.xaxis.get_major_locator().set_params(integer=True)
+    ax.legend(fontsize=8)
+    ax.set_title("Success by DAgger round")
+    return _save(fig, path)
+
+
 def _task_records(doc: Mapping, task_id, agents: Sequence[str]) -> dict[str, dict]:
     """Each agent's record of the task (agents that did not run it are left out)."""
     out = {}

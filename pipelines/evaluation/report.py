@@ -129,6 +129,21 @@ def training_table(doc: Mapping) -> str:
     return _table(["agent", "success (%)", "collision (%)", "timeout (%)"], rows)
 
 
+def dagger_table(doc: Mapping) -> str:
+    """Success [interval] (successes/tasks) on training and held-out tasks by DAgger round."""
+    rows = []
+    for agent, rounds in doc["dagger_curve"].items():
+        for r in rounds:
+            cells = [
+                _success(x["success_pct"], x["n_success"], x["n_episodes"], x["success_ci95_pct"])
+                if x
+                else "-"
+                for x in (r.get("train"), r.get("test"))
+            ]
+            rows.append([agent, str(r["round"]), *cells])
+    return _table(["agent", "round", "training tasks (%)", "held-out tasks (%)"], rows)
+
+
 def difficulty_table(doc: Mapping) -> str:
     """Success % per difficulty bin, ours (tasks) and the paper's."""
     check_document(doc)
@@ -304,6 +319,17 @@ def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
             "here has a learning problem, not a generalisation gap.",
             "",
             training_table(doc["training_tasks"]),
+        ]
+    if doc.get("dagger_curve"):
+        parts += [
+            "",
+            "## DAgger rounds",
+            "",
+            "Round 0 is the network trained on the expert's data; round k's was retrained on that "
+            "data and every round's relabelled states so far (the expert's label from each state "
+            "its predecessor visited).",
+            "",
+            dagger_table(doc),
         ]
     for caption, p in _pictures(pictures).items():
         link = Path(os.path.relpath(p.resolve(), out_dir.resolve())).as_posix()

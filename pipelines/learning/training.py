@@ -363,11 +363,14 @@ def train(
     progress: bool = True,
     split: dict | None = None,
     halt_after: int | None = None,
+    init_from: str | None = None,
 ) -> dict:
     """Train (or resume training in out_dir) and export out_dir/model.pt; returns a summary dict.
 
     split: optional split_by_episode result applied to the shard lists (recorded in the export).
     halt_after: stop after this many steps of this call without saving, as a kill would (tests).
+    init_from: an exported model of the same config whose weights a fresh run starts from (a
+    warm start; the optimiser starts afresh); a resumed run takes its checkpoint's instead.
     """
     out_dir = Path(out_dir)
     d = _setup_dist(
@@ -375,7 +378,16 @@ def train(
     )
     try:
         return _train(
-            spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d
+            spec,
+            train_shards,
+            val_shards,
+            stats,
+            out_dir,
+            progress,
+            split,
+            halt_after,
+            d,
+            init_from,
         )
     finally:
         if d.owns_group:
@@ -410,10 +422,10 @@ class _Run:
 
 
 def _train(
-    spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist
+    spec, train_shards, val_shards, stats, out_dir, progress, split, halt_after, d: _Dist, init_from
 ) -> dict:
     """train() inside the process group: set up (or resume), run the epochs, export."""
-    run = _setup(spec, train_shards, val_shards, stats, out_dir, split, d)
+    run = _setup(spec, train_shards, val_shards, stats, out_dir, split, d, init_from)
     bar = tqdm(
         total=run.total,
         initial=run.step,
@@ -438,12 +450,13 @@ def _train(
             "summary": summary,
             "train_shards": list(map(str, train_shards)),
             "val_shards": list(map(str, val_shards)),
+            "init_from": init_from,
         }
         export_model(out_dir / MODEL_FILE, run.model, stats, extra)
     return summary
 
 
-def _setup(spec, train_shards, val_shards, stats, out_dir, split, d: _Dist) -> _Run:
+def _setup(spec, train_shards, val_shards, stats, out_dir, split, d: _Dist, init_from=None) -> _Run:
     """Datasets, model, optimiser and RNG streams, restored from the last checkpoint if any."""
     device = _device(spec, d.local_rank)
     train_ds, val_ds = _datasets(spec, train_shards, val_shards, split)
@@ -460,6 +473,8 @@ def _setup(spec, train_shards, val_shards, stats, out_dir, split, d: _Dist) -> _
     total = spec.max_steps if spec.max_steps is not None else spec.epochs * spe
     torch.manual_seed(spec.seed)
     model = NavNet(config, stats, spec.backbone_weights)  # weights errors surface here
+    if init_from is not None:
+        _warm_start(model, init_from)
     baseline = _mean_baseline(model, train_ds, val_ds)
     model = model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=spec.lr, weight_decay=spec.weight_decay)
@@ -496,6 +511,14 @@ def _setup(spec, train_shards, val_shards, stats, out_dir, split, d: _Dist) -> _
         resumed_from,
         step=pos["step"],
     )
+
+
+def _warm_start(model: NavNet, path: str) -> None:
+    """Load an exported model's weights into a model of the same config."""
+    source = load_exported(path)
+    if source.config != model.config:
+        raise CheckpointError(f"{path}: a model of another config, cannot warm-start from it")
+    model.load_state_dict(source.state_dict())
 
 
 def _epoch(run: _Run, epoch: int, bar, timing: dict, halt_after: int | None) -> bool:

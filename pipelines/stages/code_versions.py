@@ -44,6 +44,21 @@ STAGE_CODE = {
         "stages/common.py",
         "stages/evaluate.py",
     ),
+    "dagger": (
+        "learning",
+        "planning",
+        "simulation",
+        "world/camera.py",
+        "world/camera_model.py",
+        "world/scene.py",
+        "evaluation/agents.py",
+        "interpolation.py",
+        "dynamics.py",
+        "datasets.py",
+        "samples.py",
+        "stages/common.py",
+        "stages/dagger.py",
+    ),
 }
 
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import pickle
 from pathlib import Path
 
 from pipelines.config import Config, ConfigError
@@ -12,6 +13,8 @@ from pipelines.dynamics import CarLimits
 from pipelines.stages.plan import Plan, make_plan
 from pipelines.store import UNITS, VALUES, Artifact, Store, StoreError, ttc_unit, ttr_unit
 from pipelines.world.camera_model import CameraSpec
+
+SHARD = "shard.zarr"  # a dataset shard in a unit (generate, dagger)
 
 
 def building_entries(cfg: Config) -> list[tuple[str, dict]]:
@@ -122,6 +125,96 @@ def tracker_of(cfg: Config, cost=None):
     return waypoint_tracker(camera_of(cfg), limits_of(cfg), cfg.generate.horizon_s, cost)
 
 
+def network_agent(cfg: Config, kind: str, building, model_path: str, steps: int):
+    """A trained network as a planner for one building: WayPtNav ('wayptnav') or 'e2e'."""
+    from pipelines.evaluation.agents import ControlAgent, WaypointAgent
+
+    net = load_model(model_path, kind)
+    renderer = renderer_of(cfg, building)
+    if kind == "e2e":
+        return ControlAgent(net, renderer, steps)
+    return WaypointAgent(net, renderer, steps, tracker_of(cfg))
+
+
+_MODELS: dict = {}
+
+
+def load_model(path: str, kind: str):
+    """An exported model, loaded once per process, checked to be of the agent's kind."""
+    if path not in _MODELS:
+        from pipelines.learning.training import load_exported
+
+        try:
+            _MODELS[path] = load_exported(path)
+        except (
+            ValueError,
+            KeyError,
+            TypeError,
+            RuntimeError,
+            EOFError,
+            pickle.UnpicklingError,
+        ) as err:
+            raise StoreError(f"{path}: not a reachnav model export ({err})") from None
+    net = _MODELS[path]
+    if net.config.head != kind:
+        raise StoreError(f"{path}: a {net.config.head} model, but the agent needs a {kind} model")
+    return net
+
+
+def training_tasks(cfg: Config, expert: str, values: Artifact) -> list[dict]:
+    """The training tasks the value maps call reachable; clear errors when there are none."""
+    if not cfg.buildings.train:
+        raise ConfigError(
+            f"{cfg.source}: buildings.train is empty: generate drives the experts "
+            "in the training buildings"
+        )
+    how = "reachnav compute-values"
+    require(values, f"the value maps for the {expert} expert", how)
+    tasks = [
+        t
+        for t in require(values, "the tasks", how)["tasks"]
+        if t["split"] == "train" and t["reachable"]
+    ]
+    if not tasks:
+        raise StoreError(
+            f"{values.path}: every training task is unreachable by the value maps; "
+            "see unreachable_tasks in its manifest"
+        )
+    return tasks
+
+
+def train_spec(cfg: Config, head: str, workers: int, epochs: int | None = None):
+    """The training arguments of one model (`epochs` instead of train.epochs when given)."""
+    from pipelines.learning.training import TrainSpec
+
+    t = cfg.train
+    return TrainSpec(
+        head=head,
+        backbone=t.backbone,
+        image_size=t.image_size,
+        batch_size=t.batch_size,
+        lr=t.lr,
+        weight_decay=t.weight_decay,
+        epochs=epochs or t.epochs,
+        seed=t.seed,
+        augment_prob=t.augment_prob,
+        num_workers=max(0, workers - 1),
+        backbone_weights=t.backbone_weights or None,
+    )
+
+
+def train_split(cfg: Config, entries: list[dict], shards: list[str]) -> dict:
+    """Train/validation split by episode, or by building (the last training building validates);
+    `entries` are the manifest records of `shards` (their buildings)."""
+    from pipelines.learning.data import shard_episodes, split_by_building, split_by_episode
+
+    if cfg.train.split_by == "episode":
+        return split_by_episode(shard_episodes(shards), cfg.train.val_fraction, cfg.train.seed)
+    by_shard = {s: e["buildings"] for s, e in zip(shards, entries)}
+    buildings = sorted({b for names in by_shard.values() for b in names})
+    return split_by_building(by_shard, buildings[-1:])
+
+
 def renderer_of(cfg: Config, building):
     """The process's renderer of a building's scene with the config's camera."""
     from pipelines.world.camera import renderer_for
@@ -189,3 +282,16 @@ def finished(stage: str, art: Artifact, force: bool, upstream: dict | None = Non
         )
         return None
     return f"{stage} {art.key}: done already (use --force to recompute): {art.path}"
+
+
+def shard_entry(art: Artifact, name: str, result: dict) -> dict:
+    """The manifest's record of one shard unit (a unit without samples has no shard)."""
+    eps = [e["episode"] for e in result["episodes"]]
+    shard = result["shard"]
+    return {
+        "path": str((art.unit_path(name) / SHARD).relative_to(art.path)) if shard else None,
+        "samples": result["samples"],
+        "episodes": [min(eps), max(eps)],
+        "buildings": sorted({e["building"] for e in result["episodes"]}),
+        "digest": shard["digest"] if shard else None,
+    }

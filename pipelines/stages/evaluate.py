@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import json
-import pickle
 import time
 from pathlib import Path
 
 from pipelines.config import Config, ConfigError
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, Plan, evaluate_upstream
+from pipelines.stages.plan import (
+    EXPERT_VARIANT,
+    Plan,
+    evaluate_upstream,
+    final_models,
+    round_upstream,
+)
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_json_atomic
 
@@ -104,11 +109,12 @@ def _all_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) ->
         for agent in cfg.evaluate.agents
         for unit in _units(cfg, plan, agent, hz, tasks, "")
     ]
-    return units + [
+    units += [
         unit
         for agent in cfg.evaluate.agents
         for unit in _units(cfg, plan, agent, cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
     ]
+    return units + _round_units(cfg, plan, tasks, train)
 
 
 def _outcome_lines(doc: dict) -> list[str]:
@@ -141,7 +147,11 @@ def training_sample(tasks: list[dict], n: int) -> list[dict]:
 
 def _upstream(cfg: Config, plan: Plan) -> dict:
     """The artifacts evaluation reads."""
-    return evaluate_upstream(cfg, plan.values, plan.train)
+    models = final_models(plan.train, plan.dagger)
+    return {
+        **evaluate_upstream(cfg, plan.values, models),
+        **round_upstream(cfg, plan.train, plan.dagger),
+    }
 
 
 def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):
@@ -163,13 +173,14 @@ def _inputs(cfg: Config, plan: Plan) -> dict:
         if kind == "expert":
             out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
         elif (kind, expert) in plan.train:
-            out[f"the model {agent}"] = plan.train[(kind, expert)]
+            out[f"the model {agent}"] = plan.model(kind, expert)
     return out
 
 
 def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
     """Plain-data arguments of one (agent, frequency) unit; checks the upstream artifacts exist."""
     kind, _, expert = agent.partition("-")
+    expert, _, after = expert.partition(ROUND_MARK)
     args = {
         "agent": agent,
         "hz": hz,
@@ -188,8 +199,8 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
         common.require(values, f"the value maps of {agent}", "reachnav compute-values")
         args["values_dir"] = str(values.path)
     elif kind in ("wayptnav", "e2e"):
-        model = plan.train[(kind, expert)]
-        common.require(model, f"the model {agent}", "reachnav train")
+        model = plan.model(kind, expert, int(after) if after else None)
+        common.require(model, f"the model {agent}", f"reachnav {model.stage}")
         args["model"] = str(model.path / MODEL_FILE)
     else:
         raise ConfigError(
@@ -243,38 +254,7 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
     kind, _, expert = agent.partition("-")
     if kind == "expert":
         return common.make_expert(cfg, expert, building, task, Path(values_dir))
-    from pipelines.evaluation.agents import ControlAgent, WaypointAgent
-
-    net = load_model(model_path, kind)
-    renderer = common.renderer_of(cfg, building)
-    if kind == "e2e":
-        return ControlAgent(net, renderer, steps)
-    return WaypointAgent(net, renderer, steps, common.tracker_of(cfg))
-
-
-_MODELS: dict = {}
-
-
-def load_model(path: str, kind: str):
-    """An exported model, loaded once per process, checked to be of the agent's kind."""
-    if path not in _MODELS:
-        from pipelines.learning.training import load_exported
-
-        try:
-            _MODELS[path] = load_exported(path)
-        except (
-            ValueError,
-            KeyError,
-            TypeError,
-            RuntimeError,
-            EOFError,
-            pickle.UnpicklingError,
-        ) as err:
-            raise StoreError(f"{path}: not a reachnav model export ({err})") from None
-    net = _MODELS[path]
-    if net.config.head != kind:
-        raise StoreError(f"{path}: a {net.config.head} model, but the agent needs a {kind} model")
-    return net
+    return common.network_agent(cfg, kind, building, model_path, steps)
 
 
 def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -> dict:
@@ -284,6 +264,8 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
     by_hz: dict = {}
     on_train: dict = {}
     for u in units:  # in task order within each agent and frequency
+        if ROUND_MARK in u.kwargs["agent"]:
+            continue  # an earlier DAgger round's model: the learning curve only
         eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
         where = on_train if u.name.endswith(TRAIN_SUFFIX) else by_hz.setdefault(u.kwargs["hz"], {})
         where.setdefault(agent_label(u.kwargs["agent"]), []).extend(eps)
@@ -307,7 +289,50 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
                 "difficulty_from": _difficulty_reference(on_train),
             },
         )
+    curve = _learning_curve(art, units, table, on_train)
+    if curve:
+        doc["dagger_curve"] = curve
     return doc
+
+
+# --- DAgger: each network's model after every round on the same tasks (the learning curve)
+ROUND_MARK = "@r"  # '<agent>@r<k>': the agent's model after round k (0: train's)
+
+
+def _round_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
+    """The models of the rounds before the last on the test tasks and the training sample."""
+    hz = cfg.evaluate.replan_hz
+    agents = [k.removeprefix("model:") for k in round_upstream(cfg, plan.train, plan.dagger)]
+    return [
+        unit
+        for suffix, chosen in (("", tasks), (TRAIN_SUFFIX, train))
+        for agent in agents
+        for unit in _units(cfg, plan, agent, hz, chosen, suffix)
+    ]
+
+
+def _learning_curve(art: Artifact, units: list[Unit], table: dict, on_train: dict) -> dict:
+    """Per network with rounds: success [interval] on held-out ('test') and training tasks after
+    every round, round 0 on; the last round is the network's own row of the table."""
+    from pipelines.evaluation.metrics import learning_curve
+
+    rounds: dict = {}
+    for u in units:
+        base, mark, after = u.kwargs["agent"].partition(ROUND_MARK)
+        if mark:
+            split = "train" if u.name.endswith(TRAIN_SUFFIX) else "test"
+            eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
+            rounds.setdefault(agent_label(base), {}).setdefault(int(after), {}).setdefault(
+                split, []
+            ).extend(eps)
+    curve = {}
+    for label, by_round in rounds.items():
+        last = {"test": table[label], **({"train": on_train[label]} if label in on_train else {})}
+        curve[label] = learning_curve([by_round[r] for r in sorted(by_round)] + [last])
+    return curve
+
+
+# --- end DAgger
 
 
 def _difficulty_reference(table: dict) -> str | None:
@@ -337,6 +362,10 @@ def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
     out = art.path / "pictures"
     out.mkdir(exist_ok=True)
     pictures = {"Success by difficulty": plot_success_by_difficulty(doc, out / "difficulty.png")}
+    if doc.get("dagger_curve"):
+        from pipelines.evaluation.plots import plot_dagger_curve
+
+        pictures["Success by DAgger round"] = plot_dagger_curve(doc, out / "dagger.png")
     if doc.get("sweep"):
         pictures["Success against replan frequency"] = plot_success_vs_frequency(
             doc, out / "frequency.png"

@@ -9,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipelines.config import Config, ConfigError
+from pipelines.config import Config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
 from pipelines.stages.plan import EXPERT_VARIANT
 from pipelines.stages.units import Unit, run_units
-from pipelines.store import EPISODES, Artifact, StoreError
+from pipelines.store import EPISODES, Artifact
 
-SHARD = "shard.zarr"
 TRAJECTORIES = "trajectories.npz"
 
 
@@ -87,7 +86,7 @@ def generate_dataset(
 ) -> str:
     """Roll one expert out over the training tasks into shards, then write the manifest."""
     cfg: Config = session.config
-    tasks = _training_tasks(cfg, expert, values)
+    tasks = common.training_tasks(cfg, expert, values)
     inputs = {"values": values, "tasks": tasks_art}
     skip = common.finished(f"generate [{expert}]", art, force, inputs)
     if skip:
@@ -120,31 +119,9 @@ def generate_dataset(
     return "\n".join(lines)
 
 
-def _training_tasks(cfg: Config, expert: str, values: Artifact) -> list[dict]:
-    """The training tasks the value maps call reachable; clear errors when there are none."""
-    if not cfg.buildings.train:
-        raise ConfigError(
-            f"{cfg.source}: buildings.train is empty: generate drives the experts "
-            "in the training buildings"
-        )
-    how = "reachnav compute-values"
-    common.require(values, f"the value maps for the {expert} expert", how)
-    tasks = [
-        t
-        for t in common.require(values, "the tasks", how)["tasks"]
-        if t["split"] == "train" and t["reachable"]
-    ]
-    if not tasks:
-        raise StoreError(
-            f"{values.path}: every training task is unreachable by the value maps; "
-            "see unreachable_tasks in its manifest"
-        )
-    return tasks
-
-
 def _manifest_body(cfg: Config, art: Artifact, expert: str, units, results: dict) -> dict:
     """The dataset's manifest from its finished shards; writes episodes.jsonl and the pictures."""
-    shards = [_shard_entry(art, u.name, results[u.name]) for u in units]
+    shards = [common.shard_entry(art, u.name, results[u.name]) for u in units]
     episodes = [e for u in units for e in results[u.name]["episodes"]]
     _write_episodes(art.path / EPISODES, episodes)
     return {
@@ -194,8 +171,7 @@ def shard_unit(
     out: Path, tasks, first_episode, expert, entries, values_dir, base_dir, config, seed
 ) -> dict:
     """Run the expert on a shard's tasks, render every replan, write the shard and trajectories."""
-    from pipelines.datasets import normalization_stats, write_shard
-    from pipelines.samples import episode_samples
+    from pipelines.samples import episode_samples, write_samples
 
     cfg = Config.from_dict(config)
     k = replan_steps(cfg.generate.replan_s)
@@ -227,14 +203,8 @@ def shard_unit(
     np.savez_compressed(out / TRAJECTORIES, **trajectories)
     if not rows:  # every episode failed: summaries and trajectories only, no samples
         return {"episodes": episodes, "samples": 0, "shard": None, "stats": None}
-    columns = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
-    info = write_shard(out / SHARD, columns, {"buildings": sorted(entries), "expert": expert})
-    return {
-        "episodes": episodes,
-        "samples": int(len(columns["step"])),
-        "shard": info,
-        "stats": normalization_stats(columns),
-    }
+    attrs = {"buildings": sorted(entries), "expert": expert}
+    return {"episodes": episodes, **write_samples(out / common.SHARD, rows, attrs)}
 
 
 def run_expert_episode(cfg: Config, expert: str, building, task: dict, values_dir: Path, seed: int):
@@ -285,19 +255,6 @@ def outcome_summary(episodes: list[dict]) -> dict:
             "timeout": counts["timeout"],
         }
     return out
-
-
-def _shard_entry(art: Artifact, name: str, result: dict) -> dict:
-    """The manifest's record of one shard."""
-    eps = [e["episode"] for e in result["episodes"]]
-    shard = result["shard"]
-    return {
-        "path": str((art.unit_path(name) / SHARD).relative_to(art.path)) if shard else None,
-        "samples": result["samples"],
-        "episodes": [min(eps), max(eps)],
-        "buildings": sorted({e["building"] for e in result["episodes"]}),
-        "digest": shard["digest"] if shard else None,
-    }
 
 
 def _merge(parts: list) -> dict | None:

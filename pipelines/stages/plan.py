@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pipelines.config import Config
 from pipelines.store import Artifact, Store
@@ -24,7 +24,7 @@ from pipelines.store import Artifact, Store
 # axis where the value falls both ways (up to 0.07 s lower at ridges); compute-values 11: cells
 # found by multiplying by 1 / spacing, not dividing (the same where the spacing is a power of
 # two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node).
-VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8}
+VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8, "dagger": 1}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
@@ -42,13 +42,87 @@ class Plan:
     generate: dict[str, Artifact]
     train: dict[tuple[str, str], Artifact]
     evaluate: Artifact
+    dagger: dict[tuple[str, str], list[DaggerRound]] = field(default_factory=dict)
 
     def rows(self) -> list[tuple[str, str, Artifact]]:
         """(stage, variant, artifact) for every artifact, in pipeline order."""
         out = [("compute-values", v, a) for v, a in self.values.items()]
         out += [("generate", e, a) for e, a in self.generate.items()]
         out += [("train", f"{h}-{e}", a) for (h, e), a in self.train.items()]
+        for (h, e), rounds in self.dagger.items():
+            for r in rounds:
+                out += [("dagger", f"{h}-{e} r{r.round} data", r.data)]
+                out += [("dagger", f"{h}-{e} r{r.round} model", r.model)]
         return out + [("evaluate", "", self.evaluate)]
+
+    def model(self, head: str, expert: str, round: int | None = None) -> Artifact:
+        """The model of a (head, expert) after a DAgger round (None: the last; 0: train's)."""
+        rounds = self.dagger.get((head, expert), [])
+        if round == 0 or not rounds:
+            return self.train[(head, expert)]
+        return rounds[-1 if round is None else round - 1].model
+
+
+# --- DAgger (pipelines/stages/dagger.py): rounds after train, each keyed by the model before it
+@dataclass(frozen=True)
+class DaggerRound:
+    """One aggregation round: the states `previous` visited, labelled, and the model retrained."""
+
+    round: int
+    previous: Artifact
+    data: Artifact
+    model: Artifact
+
+
+def dagger_rounds(cfg: Config, store: Store, values: dict, generate: dict, train: dict) -> dict:
+    """The rounds of every (head, expert) model with a head in dagger.heads."""
+    knobs = cfg.section("dagger")
+    knobs.pop("rounds"), knobs.pop("heads")
+    gen_cfg = cfg.section("generate")
+    gen_cfg.pop("experts")
+    drive = {"generate": gen_cfg, "camera": cfg.section("camera"), "hz": cfg.evaluate.replan_hz}
+    out = {}
+    for (head, expert), previous in train.items():
+        if head not in cfg.dagger.heads or not cfg.dagger.rounds:
+            continue
+        maps = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
+        upstream, rounds = {"generate": generate[expert].key}, []
+        for r in range(1, cfg.dagger.rounds + 1):
+            semantic = {**knobs, "round": r, "head": head, "expert": expert}
+            data = store.artifact(
+                "dagger",
+                {**semantic, **drive, "kind": "data"},
+                {"policy": previous.key, **maps},
+                VERSIONS["dagger"],
+            )
+            upstream = {**upstream, f"data-{r}": data.key}
+            train_semantic = {**semantic, "train": cfg.section("train"), "kind": "model"}
+            model = store.artifact(
+                "dagger", train_semantic, {**upstream, "init": previous.key}, VERSIONS["dagger"]
+            )
+            rounds.append(DaggerRound(r, previous, data, model))
+            previous = model
+        out[(head, expert)] = rounds
+    return out
+
+
+def round_upstream(cfg: Config, train: dict, dagger: dict) -> dict:
+    """What evaluation reads for the learning curve: each evaluated network's model after every
+    round before its last ('model:<agent>@r<k>'; round 0 is train's)."""
+    out = {}
+    for agent in cfg.evaluate.agents:
+        head, _, expert = agent.partition("-")
+        for r, rnd in enumerate(dagger.get((head, expert), [])):
+            out[f"model:{agent}@r{r}"] = rnd.previous
+    return out
+
+
+def final_models(train: dict, dagger: dict) -> dict:
+    """The model evaluation drives for each (head, expert): its last DAgger round's, or train's."""
+    return {k: (dagger[k][-1].model if dagger.get(k) else a) for k, a in train.items()}
+
+
+# --- end DAgger
 
 
 def evaluated_experts(cfg: Config) -> list[str]:
@@ -129,8 +203,11 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
         train[(head, expert)] = store.artifact(
             "train", semantic, {"generate": generate[expert].key}, VERSIONS["train"]
         )
-    upstream = {k: a.key for k, a in evaluate_upstream(cfg, values, train).items()}
+    dagger = dagger_rounds(cfg, store, values, generate, train)
+    models = final_models(train, dagger)
+    reads = {**evaluate_upstream(cfg, values, models), **round_upstream(cfg, train, dagger)}
+    upstream = {k: a.key for k, a in reads.items()}
     planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
     semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera"), "planner": planner}
     evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
-    return Plan(values, generate, train, evaluate)
+    return Plan(values, generate, train, evaluate, dagger)

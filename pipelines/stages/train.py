@@ -30,7 +30,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
         return skip
     manifest = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
     shards = _shards(data, expert, manifest)
-    split = _split(cfg, manifest, shards)
+    split = common.train_split(cfg, [e for e in manifest["shards"] if e["samples"] > 0], shards)
     _check_world(cfg)
     start = time.perf_counter()
     leader = int(os.environ.get("RANK", "0")) == 0  # under torchrun only rank 0 owns the artifact
@@ -40,7 +40,7 @@ def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, 
             split.get("val_shards", shards),
         )
         summary = train(
-            _spec(cfg, head, session.workers),
+            common.train_spec(cfg, head, session.workers),
             train_shards,
             val_shards,
             manifest["normalization"],
@@ -87,35 +87,3 @@ def _check_world(cfg: Config) -> None:
             f"{cfg.source}: train.batch_size {cfg.train.batch_size} is the global "
             f"batch: it must divide evenly among the {world} torchrun processes"
         )
-
-
-def _spec(cfg: Config, head: str, workers: int):
-    """The training arguments of one model."""
-    from pipelines.learning.training import TrainSpec
-
-    t = cfg.train
-    return TrainSpec(
-        head=head,
-        backbone=t.backbone,
-        image_size=t.image_size,
-        batch_size=t.batch_size,
-        lr=t.lr,
-        weight_decay=t.weight_decay,
-        epochs=t.epochs,
-        seed=t.seed,
-        augment_prob=t.augment_prob,
-        num_workers=max(0, workers - 1),
-        backbone_weights=t.backbone_weights or None,
-    )
-
-
-def _split(cfg: Config, manifest: dict, shards: list[str]) -> dict:
-    """Train/validation split by episode, or by building (the last training building validates)."""
-    from pipelines.learning.data import shard_episodes, split_by_building, split_by_episode
-
-    if cfg.train.split_by == "episode":
-        return split_by_episode(shard_episodes(shards), cfg.train.val_fraction, cfg.train.seed)
-    entries = [e for e in manifest["shards"] if e["samples"] > 0]
-    by_shard = {s: e["buildings"] for s, e in zip(shards, entries)}
-    buildings = sorted({b for names in by_shard.values() for b in names})
-    return split_by_building(by_shard, buildings[-1:])

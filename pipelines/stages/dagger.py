@@ -1,0 +1,302 @@
+"""`reachnav dagger`: aggregation rounds (DAgger) after train; each round relabels, then retrains.
+
+Round r drives the model of round r - 1 (round 0: train's) on every training task at the
+evaluation's replan frequency, the expert following at a share beta_r of the replans; the expert of
+the model's own data labels every state (pipelines/learning/dagger.py), written as shards by the
+generate stage's sample code. The retrain reads the generate shards and every round's shards so
+far, warm-started from round r - 1's weights with a fresh optimiser, with the generate dataset's
+normalisation (the one those weights learned under).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipelines.config import Config
+from pipelines.planning.factory import replan_steps
+from pipelines.stages import common
+from pipelines.stages.plan import EXPERT_VARIANT, DaggerRound, Plan
+from pipelines.stages.units import Unit, run_units
+from pipelines.store import MODEL_FILE, Artifact, file_digest, write_json_atomic
+
+LABELS_FILE = "labels.npz"  # per replan: episode, step, state, driver, why unlabelled
+GAPS_FILE = "gaps.npy"  # per step of the network's replans: velocity gap (vx, vy, w)
+GAP_REPORT = "prediction_error.json"
+EPISODE_BASE = 1_000_000  # round r's episode ids start at r * this (apart from generate's)
+REASONS = ("", "outside_window", "collision")  # codes of labels.npz's `reason`
+
+
+def run(session, force: bool = False):
+    """Every configured round of every model, in order; yields closing lines."""
+    plan = common.plan_for(session)
+    for (head, expert), rounds in plan.dagger.items():
+        for rnd in rounds:
+            yield relabel(session, plan, head, expert, rnd, force)
+            yield retrain(session, plan, head, expert, rnd, force)
+
+
+def beta_of(cfg: Config, round: int) -> float:
+    """The share of replans that follow the expert in a round: beta * beta_decay^(round - 1)."""
+    return cfg.dagger.beta * cfg.dagger.beta_decay ** (round - 1)
+
+
+def relabel(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force: bool) -> str:
+    """Drive the previous model on the training tasks, label its states, write the shards."""
+    cfg: Config = session.config
+    label = f"dagger [{head}-{expert} r{rnd.round} data]"
+    values = plan.values[EXPERT_VARIANT[expert]]
+    inputs = {"policy": rnd.previous, "values": values, "tasks": plan.values["dstb"]}
+    skip = common.finished(label, rnd.data, force, inputs)
+    if skip:
+        return skip
+    common.require_intact(rnd.previous, f"the model of round {rnd.round - 1}", _how(rnd.previous))
+    common.require_intact(values, "the value maps", "reachnav compute-values")
+    tasks = common.training_tasks(cfg, expert, values)
+    start = time.perf_counter()
+    with rnd.data.lock():
+        units = relabel_units(cfg, head, expert, rnd, tasks, values)
+        report = run_units(
+            relabel_unit,
+            rnd.data,
+            units,
+            workers=session.workers,
+            scheduler=session.scheduler,
+            progress=session.progress,
+            desc=label,
+        )
+        body = _data_manifest(cfg, rnd, units, report.results)
+        rnd.data.write_manifest(body, cfg.to_dict(), inputs)
+    gaps = body["prediction_error"]
+    xy, w = gaps["xy_norm_m_s"], gaps["w_abs_rad_s"]
+    return (
+        f"{report.line(label, rnd.data.key)}, {time.perf_counter() - start:.1f} s: "
+        f"{body['samples']} labelled states, unlabelled {body['unlabelled']}, "
+        f"policy success {body['success']}/{body['episodes']} on training tasks; velocity gap "
+        f"|xy| p50/p90/p95 {_fmt(xy)} m/s, |w| {_fmt(w)} rad/s: {rnd.data.path}"
+    )
+
+
+def _how(art: Artifact) -> str:
+    """The command that makes an artifact."""
+    return f"reachnav {art.stage}"
+
+
+def _fmt(p: dict) -> str:
+    """p50/p90/p95 of a percentile record."""
+    return "/".join("-" if p[k] is None else f"{p[k]:.3f}" for k in ("p50", "p90", "p95"))
+
+
+def relabel_units(cfg, head, expert, rnd: DaggerRound, tasks, values: Artifact) -> list[Unit]:
+    """The training tasks in shards of generate.episodes_per_shard; plain-data arguments."""
+    entries = {
+        b.name: e for (_, b), (_, e) in zip(common.buildings_of(cfg), common.building_entries(cfg))
+    }
+    per = cfg.generate.episodes_per_shard
+    return [
+        Unit(
+            f"shard-{index:05d}",
+            {
+                "tasks": tasks[first : first + per],
+                "first_episode": rnd.round * EPISODE_BASE + first,
+                "head": head,
+                "expert": expert,
+                "entries": {
+                    t["building"]: entries[t["building"]] for t in tasks[first : first + per]
+                },
+                "values_dir": str(values.path),
+                "model": str(rnd.previous.path / MODEL_FILE),
+                "base_dir": str(cfg.base_dir),
+                "config": cfg.to_dict(),
+                "seed": (cfg.dagger.seed * 1009 + rnd.round) * 100003 + index,
+                "meta": {
+                    "round": rnd.round,
+                    "policy": rnd.previous.key,
+                    "beta": beta_of(cfg, rnd.round),
+                },
+            },
+        )
+        for index, first in enumerate(range(0, len(tasks), per))
+    ]
+
+
+def relabel_unit(
+    out: Path,
+    tasks,
+    first_episode,
+    head,
+    expert,
+    entries,
+    values_dir,
+    model,
+    base_dir,
+    config,
+    seed,
+    meta,
+) -> dict:
+    """One shard: the policy drives its tasks, the expert labels the states; samples and records."""
+    from pipelines.learning.dagger import labelled_samples, relabel_episode
+    from pipelines.samples import write_samples
+    from pipelines.simulation.tasks import Task
+
+    cfg = Config.from_dict(config)
+    steps = replan_steps(1.0 / cfg.evaluate.replan_hz)
+    k = replan_steps(cfg.generate.replan_s)
+    rows, episodes, records, gaps = [], [], [], []
+    for offset, task in enumerate(tasks):
+        building = common.load_building(
+            entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
+        )
+        policy = common.network_agent(cfg, head, building, model, steps)
+        planner = common.make_expert(cfg, expert, building, task, Path(values_dir))
+        run = relabel_episode(
+            policy,
+            planner,
+            building.map,
+            Task.from_dict(task),
+            beta=meta["beta"],
+            seed=seed + offset,
+            replan_steps=steps,
+            label_steps=k,
+            max_time_s=cfg.generate.episode_s,
+            goal_radius=cfg.generate.goal_radius,
+            limits=common.limits_of(cfg),
+        )
+        samples = labelled_samples(
+            run, common.renderer_of(cfg, building), k, first_episode + offset
+        )
+        if samples is not None:
+            rows.append(samples)
+        records.append(_label_records(run, first_episode + offset))
+        gaps.append(run.gaps)
+        episodes.append(_episode_summary(task, run, first_episode + offset, samples))
+    columns = {name: np.concatenate([r[name] for r in records]) for name in records[0]}
+    np.savez_compressed(out / LABELS_FILE, **columns)
+    np.save(out / GAPS_FILE, np.concatenate(gaps).astype(np.float32))
+    if not rows:
+        return {"episodes": episodes, "samples": 0, "shard": None, "stats": None}
+    attrs = {"buildings": sorted(entries), "expert": expert, "dagger": meta}
+    return {"episodes": episodes, **write_samples(out / common.SHARD, rows, attrs)}
+
+
+def _label_records(run, episode: int) -> dict:
+    """labels.npz's columns for one episode: one row per replan, labelled or not."""
+    labels = run.labels
+    return {
+        "episode": np.full(len(labels), episode, np.int64),
+        "step": np.array([r["step"] for r in run.result.replans], np.int32),
+        "state": np.array([lab["state"] for lab in labels], np.float32).reshape(-1, 4),
+        "driver": np.array([lab["driver"] for lab in labels], np.int8),
+        "reason": np.array([REASONS.index(lab["reason"] or "") for lab in labels], np.int8),
+    }
+
+
+def _episode_summary(task: dict, run, episode: int, samples) -> dict:
+    """One episode's record in the unit summary."""
+    return {
+        "task_id": task["task_id"],
+        "building": task["building"],
+        "episode": episode,
+        "outcome": run.result.outcome,
+        "time_s": float(run.result.time_s),
+        "replans": len(run.labels),
+        "samples": 0 if samples is None else int(len(samples["step"])),
+        "unlabelled": run.unlabelled,
+        "expert_replans": int(sum(lab["driver"] for lab in run.labels)),
+    }
+
+
+def _data_manifest(cfg: Config, rnd: DaggerRound, units: list[Unit], results: dict) -> dict:
+    """The round's manifest: shards, statistics, counts, the policy's outcomes and the gaps."""
+    from pipelines.datasets import merge_stats
+    from pipelines.learning.dagger import gap_percentiles
+
+    episodes = [e for u in units for e in results[u.name]["episodes"]]
+    gaps = measure_prediction_error(rnd.data, [u.name for u in units])
+    write_json_atomic(rnd.data.path / GAP_REPORT, gaps)
+    stats = [results[u.name]["stats"] for u in units if results[u.name]["stats"]]
+    return {
+        "round": rnd.round,
+        "policy": rnd.previous.key,
+        "beta": beta_of(cfg, rnd.round),
+        "replan_hz": cfg.evaluate.replan_hz,
+        "shards": [common.shard_entry(rnd.data, u.name, results[u.name]) for u in units],
+        "units": {u.name: {"digest": results[u.name]["digest"]} for u in units},
+        "normalization": merge_stats(stats) if stats else None,
+        "samples": sum(results[u.name]["samples"] for u in units),
+        "episodes": len(episodes),
+        "success": sum(e["outcome"] == "success" for e in episodes),
+        "unlabelled": {
+            r: sum(e["unlabelled"][r] for e in episodes) for r in ("outside_window", "collision")
+        },
+        "episode_records": episodes,
+        "prediction_error": gaps if gaps else gap_percentiles(np.zeros((0, 3))),
+    }
+
+
+def measure_prediction_error(data: Artifact, units: list[str] | None = None) -> dict:
+    """The distribution of the gap between the network's plan's velocity and the expert's from the
+    same state (per step of each network replan's first interval) in a round's relabel artifact:
+    median, 90th and 95th percentiles of |vx|, |vy|, |(vx, vy)| (m/s) and |w| (rad/s)."""
+    from pipelines.learning.dagger import gap_percentiles
+
+    names = units if units is not None else list(data.manifest()["units"])
+    gaps = [np.load(data.unit_path(n) / GAPS_FILE) for n in names]
+    return gap_percentiles(np.concatenate(gaps) if gaps else np.zeros((0, 3)))
+
+
+def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force: bool) -> str:
+    """Train on the generate shards and every round's so far, warm-started from the last model."""
+    from pipelines.learning.training import train
+
+    cfg: Config = session.config
+    label = f"dagger [{head}-{expert} r{rnd.round} model]"
+    data = plan.generate[expert]
+    rounds = plan.dagger[(head, expert)][: rnd.round]
+    inputs = {"generate": data, **{f"data-{r.round}": r.data for r in rounds}, "init": rnd.previous}
+    skip = common.finished(label, rnd.model, force, inputs)
+    if skip:
+        return skip
+    base = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
+    entries, shards = [], []
+    for art, manifest in [(data, base)] + [
+        (r.data, common.require_intact(r.data, "round data", "reachnav dagger")) for r in rounds
+    ]:
+        for e in manifest["shards"]:
+            if e["samples"] > 0:
+                entries.append(e)
+                shards.append(str(art.path / e["path"]))
+    split = common.train_split(cfg, entries, shards)
+    start = time.perf_counter()
+    with rnd.model.lock():
+        summary = train(
+            common.train_spec(cfg, head, session.workers, cfg.dagger.epochs),
+            split.get("train_shards", shards),
+            split.get("val_shards", shards),
+            base["normalization"],
+            rnd.model.path,
+            progress=session.progress,
+            split=split,
+            init_from=str(rnd.previous.path / MODEL_FILE),
+        )
+        rnd.model.write_manifest(
+            {
+                "head": head,
+                "expert": expert,
+                "round": rnd.round,
+                "warm_start": rnd.previous.key,
+                "model": MODEL_FILE,
+                "files": {MODEL_FILE: file_digest(rnd.model.path / MODEL_FILE)},
+                "summary": summary,
+                "split": split,
+            },
+            cfg.to_dict(),
+            inputs,
+        )
+    return (
+        f"{label} {rnd.model.key}: {summary['steps']} steps on {summary['train_samples']} samples "
+        f"(warm start from {rnd.previous.key}), val loss {summary['final_val_loss']:.4f}, "
+        f"{time.perf_counter() - start:.1f} s: {rnd.model.path}"
+    )
