@@ -450,7 +450,7 @@ def _train(
             "summary": summary,
             "train_shards": list(map(str, train_shards)),
             "val_shards": list(map(str, val_shards)),
-            "init_from": init_from,
+            **({"init_from": init_from} if init_from else {}),  # a plain run's export as before
         }
         export_model(out_dir / MODEL_FILE, run.model, stats, extra)
     return summary

@@ -65,9 +65,10 @@ STAGE_CODE = {
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
     "compute-values": (11, "7e8d628366e8"),
-    "generate": (6, "52ddf107d324"),
-    "train": (1, "07d5e7d8a113"),
-    "evaluate": (8, "54b49a05d8b8"),
+    "generate": (6, "77528e20d664"),
+    "train": (1, "5bb0f4718065"),
+    "evaluate": (8, "78db8bfae7c8"),
+    "dagger": (1, "97d550849cf7"),
 }
 
 

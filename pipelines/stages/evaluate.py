@@ -174,6 +174,8 @@ def _inputs(cfg: Config, plan: Plan) -> dict:
             out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
         elif (kind, expert) in plan.train:
             out[f"the model {agent}"] = plan.model(kind, expert)
+    for name, model in round_upstream(cfg, plan.train, plan.dagger).items():
+        out[f"the model {name.removeprefix('model:')}"] = model
     return out
 
 

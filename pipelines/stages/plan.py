@@ -23,7 +23,8 @@ from pipelines.store import Artifact, Store
 # split by half-open quarter turns (values move by about the tolerance), and no push along an
 # axis where the value falls both ways (up to 0.07 s lower at ridges); compute-values 11: cells
 # found by multiplying by 1 / spacing, not dividing (the same where the spacing is a power of
-# two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node).
+# two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node);
+# dagger 1: DAgger rounds (generate, train and evaluate give the same output without rounds).
 VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8, "dagger": 1}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'

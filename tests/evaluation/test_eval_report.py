@@ -130,3 +130,23 @@ def test_report_links_existing_pictures(doc, tmp_path):
 def test_report_rejects_missing_picture(doc, tmp_path):
     with pytest.raises(FileNotFoundError, match="nope.png"):
         write_report(doc, tmp_path, [Path(tmp_path / "nope.png")])
+
+
+def test_the_dagger_curve_has_a_row_per_round_with_intervals(doc, episode, tmp_path):
+    from pipelines.evaluation.metrics import learning_curve
+    from pipelines.evaluation.plots import plot_dagger_curve
+    from pipelines.evaluation.report import dagger_table
+
+    solved = [episode(1, "success"), episode(2, "collision")]
+    all_solved = [episode(1, "success"), episode(2, "success")]
+    curve = learning_curve(
+        [{"test": solved, "train": solved}, {"test": solved, "train": all_solved}]
+    )
+    assert [r["round"] for r in curve] == [0, 1]
+    assert curve[1]["train"]["n_success"] == 2 and curve[1]["train"]["n_episodes"] == 2
+    assert curve[0]["test"]["success_pct"] == 50.0 and curve[0]["test"]["success_ci95_pct"]
+    doc = {**doc, "dagger_curve": {"WayPtNav-ReachabilityCost": curve}}
+    table = dagger_table(doc)
+    assert "| WayPtNav-ReachabilityCost | 1 | 100.0 [" in table and "(2/2)" in table
+    assert plot_dagger_curve(doc, tmp_path / "dagger.png").stat().st_size > 0
+    assert "## DAgger rounds" in write_report(doc, tmp_path).read_text()
