@@ -68,7 +68,7 @@ REVIEWED = {
     "generate": (6, "77528e20d664"),
     "train": (1, "5bb0f4718065"),
     "evaluate": (8, "78db8bfae7c8"),
-    "dagger": (1, "97d550849cf7"),
+    "dagger": (1, "ab2e13c5f728"),
 }
 
 

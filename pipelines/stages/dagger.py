@@ -137,41 +137,26 @@ def relabel_unit(
     meta,
 ) -> dict:
     """One shard: the policy drives its tasks, the expert labels the states; samples and records."""
-    from pipelines.learning.dagger import labelled_samples, relabel_episode
+    from pipelines.learning.dagger import labelled_samples
     from pipelines.samples import write_samples
-    from pipelines.simulation.tasks import Task
 
     cfg = Config.from_dict(config)
-    steps = replan_steps(1.0 / cfg.evaluate.replan_hz)
     k = replan_steps(cfg.generate.replan_s)
     rows, episodes, records, gaps = [], [], [], []
     for offset, task in enumerate(tasks):
         building = common.load_building(
             entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
         )
-        policy = common.network_agent(cfg, head, building, model, steps)
-        planner = common.make_expert(cfg, expert, building, task, Path(values_dir))
-        run = relabel_episode(
-            policy,
-            planner,
-            building.map,
-            Task.from_dict(task),
-            beta=meta["beta"],
-            seed=seed + offset,
-            replan_steps=steps,
-            label_steps=k,
-            max_time_s=cfg.generate.episode_s,
-            goal_radius=cfg.generate.goal_radius,
-            limits=common.limits_of(cfg),
+        run = _relabel_task(
+            cfg, head, expert, building, task, model, values_dir, seed + offset, meta
         )
-        samples = labelled_samples(
-            run, common.renderer_of(cfg, building), k, first_episode + offset
-        )
+        episode = first_episode + offset
+        samples = labelled_samples(run, common.renderer_of(cfg, building), k, episode)
         if samples is not None:
             rows.append(samples)
-        records.append(_label_records(run, first_episode + offset))
+        records.append(_label_records(run, episode))
         gaps.append(run.gaps)
-        episodes.append(_episode_summary(task, run, first_episode + offset, samples))
+        episodes.append(_episode_summary(task, run, episode, samples))
     columns = {name: np.concatenate([r[name] for r in records]) for name in records[0]}
     np.savez_compressed(out / LABELS_FILE, **columns)
     np.save(out / GAPS_FILE, np.concatenate(gaps).astype(np.float32))
@@ -179,6 +164,27 @@ def relabel_unit(
         return {"episodes": episodes, "samples": 0, "shard": None, "stats": None}
     attrs = {"buildings": sorted(entries), "expert": expert, "dagger": meta}
     return {"episodes": episodes, **write_samples(out / common.SHARD, rows, attrs)}
+
+
+def _relabel_task(cfg: Config, head, expert, building, task: dict, model, values_dir, seed, meta):
+    """The model drives one task at the evaluation's replan frequency; the expert labels it."""
+    from pipelines.learning.dagger import relabel_episode
+    from pipelines.simulation.tasks import Task
+
+    steps = replan_steps(1.0 / cfg.evaluate.replan_hz)
+    return relabel_episode(
+        common.network_agent(cfg, head, building, model, steps),
+        common.make_expert(cfg, expert, building, task, Path(values_dir)),
+        building.map,
+        Task.from_dict(task),
+        beta=meta["beta"],
+        seed=seed,
+        replan_steps=steps,
+        label_steps=replan_steps(cfg.generate.replan_s),
+        max_time_s=cfg.generate.episode_s,
+        goal_radius=cfg.generate.goal_radius,
+        limits=common.limits_of(cfg),
+    )
 
 
 def _label_records(run, episode: int) -> dict:
@@ -211,7 +217,6 @@ def _episode_summary(task: dict, run, episode: int, samples) -> dict:
 def _data_manifest(cfg: Config, rnd: DaggerRound, units: list[Unit], results: dict) -> dict:
     """The round's manifest: shards, statistics, counts, the policy's outcomes and the gaps."""
     from pipelines.datasets import merge_stats
-    from pipelines.learning.dagger import gap_percentiles
 
     episodes = [e for u in units for e in results[u.name]["episodes"]]
     gaps = measure_prediction_error(rnd.data, [u.name for u in units])
@@ -232,7 +237,7 @@ def _data_manifest(cfg: Config, rnd: DaggerRound, units: list[Unit], results: di
             r: sum(e["unlabelled"][r] for e in episodes) for r in ("outside_window", "collision")
         },
         "episode_records": episodes,
-        "prediction_error": gaps if gaps else gap_percentiles(np.zeros((0, 3))),
+        "prediction_error": gaps,
     }
 
 
@@ -245,6 +250,17 @@ def measure_prediction_error(data: Artifact, units: list[str] | None = None) -> 
     names = units if units is not None else list(data.manifest()["units"])
     gaps = [np.load(data.unit_path(n) / GAPS_FILE) for n in names]
     return gap_percentiles(np.concatenate(gaps) if gaps else np.zeros((0, 3)))
+
+
+def _intact(rnd: DaggerRound) -> dict:
+    """The manifest of a round's data, checked against its digests."""
+    return common.require_intact(rnd.data, f"the data of round {rnd.round}", "reachnav dagger")
+
+
+def _all_shards(datasets: list[tuple[Artifact, dict]]) -> tuple[list[dict], list[str]]:
+    """The manifest records and paths of the shards with samples of some datasets, in order."""
+    entries = [(art, e) for art, m in datasets for e in m["shards"] if e["samples"] > 0]
+    return [e for _, e in entries], [str(art.path / e["path"]) for art, e in entries]
 
 
 def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force: bool) -> str:
@@ -260,14 +276,7 @@ def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force
     if skip:
         return skip
     base = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
-    entries, shards = [], []
-    for art, manifest in [(data, base)] + [
-        (r.data, common.require_intact(r.data, "round data", "reachnav dagger")) for r in rounds
-    ]:
-        for e in manifest["shards"]:
-            if e["samples"] > 0:
-                entries.append(e)
-                shards.append(str(art.path / e["path"]))
+    entries, shards = _all_shards([(data, base)] + [(r.data, _intact(r)) for r in rounds])
     split = common.train_split(cfg, entries, shards)
     start = time.perf_counter()
     with rnd.model.lock():
