@@ -192,3 +192,21 @@ def test_ddp_two_cpu_processes(shards, tmp_path, monkeypatch):
     assert (tmp_path / "run" / "model.pt").exists() and (
         tmp_path / "run" / "metrics.jsonl"
     ).exists()
+
+
+def test_a_warm_start_begins_from_the_exported_weights(shards, split, tmp_path):
+    from pipelines.learning.checkpoints import CheckpointError
+
+    paths, stats = shards
+    spec = TrainSpec(head="wayptnav", epochs=1, **FAST)
+    first = tmp_path / "first" / "model.pt"
+    train(spec, paths, paths, stats, first.parent, progress=False, split=split)
+    kw = {"progress": False, "split": split}
+    warm = train(spec, paths, paths, stats, tmp_path / "warm", init_from=str(first), **kw)
+    cold = train(spec, paths, paths, stats, tmp_path / "cold", **kw)
+    assert warm["final_val_loss"] < cold["final_val_loss"]  # two epochs' training, not one
+    assert load_exported(tmp_path / "warm" / "model.pt").exported["init_from"] == str(first)
+    assert "init_from" not in load_exported(first).exported  # a plain export as before
+    e2e = TrainSpec(head="e2e", epochs=1, **FAST)
+    with pytest.raises(CheckpointError, match="another config"):
+        train(e2e, paths, paths, stats, tmp_path / "bad", init_from=str(first), **kw)
