@@ -75,7 +75,9 @@ def run(name: str, tasks: int) -> None:
         subprocess.run([*base, "compute-values"], check=True, capture_output=True)
         subprocess.run([*base, "--workers", "1", "evaluate"], check=True, capture_output=True)
         doc = json.loads(next(ws.glob("evaluate/*/metrics.json")).read_text())
-        listed = json.loads(next(ws.glob("compute-values/*/tasks.json")).read_text())
+        listed = [
+            t for p in ws.glob("compute-values/*/tasks.json") for t in json.loads(p.read_text())
+        ]
     test = [t for t in listed if t["split"] == "test"]
     bins = collections.Counter(doc["difficulty"].values())
     doors = crossing(cfg, test)

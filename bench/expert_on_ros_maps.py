@@ -44,8 +44,12 @@ def main(tasks: int = 20, workspace: str | None = None) -> None:
         subprocess.run([*base, "compute-values"], check=True)
         subprocess.run([*base, "--workers", "1", "evaluate"], check=True, capture_output=True)
         doc = json.loads(next(ws.glob("evaluate/*/metrics.json")).read_text())
-        values = json.loads(next(ws.glob("compute-values/*/manifest.json")).read_text())
-        reachable = {t["task_id"] for t in values["tasks"] if t["reachable"]}
+        reachable = {
+            t["task_id"]
+            for p in ws.glob("compute-values/*/manifest.json")
+            for t in json.loads(p.read_text())["tasks"]
+            if t["reachable"]
+        }
         episodes = doc["episodes"]["expert-reachability"]
         for name in MAPS:
             mine = [e for e in episodes if e["building"] == name and e["task_id"] in reachable]

@@ -61,16 +61,13 @@ def main(config: str, workspace: str, n: int = 20) -> None:
     """Print the network's errors at expert states and at its own, on training and test tasks."""
     cfg = load_config(config)
     plan = make_plan(cfg, Store(Path(workspace)), common.fingerprints(cfg))
-    values = plan.values["dstb"]
-    tasks = values.manifest()["tasks"]
-    model = str(plan.train[("wayptnav", "reachability")].path / MODEL_FILE)
+    model = str(plan.train[("wayptnav", "reachability", 0)].path / MODEL_FILE)
     load_model(model, "wayptnav")
     buildings = {b.name: b for _, b in common.buildings_of(cfg)}
-    split = {
-        "training": training_sample(tasks, n),
-        "test": [t for t in tasks if t["split"] == "test"][:n],
-    }
-    for name, chosen in split.items():
+    splits = {"training": plan.values["dstb"], "test": plan.test_values["dstb"]}
+    for name, values in splits.items():
+        tasks = values.manifest()["tasks"]
+        chosen = training_sample(tasks, n) if name == "training" else tasks[:n]
         at_expert, at_network, outcomes = [], [], []
         for task in chosen:
             building = buildings[task["building"]]

@@ -1,8 +1,9 @@
-# The study (`make study`): the paper's comparison at laptop scale, within the hour on 2 cores
-# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost and ReachabilityCost-NoDstb expert
-# data, evaluated with both experts on 100 tasks in two held-out buildings, and on 30 training
-# tasks. No E2E agents: exploring data labels waypoints only (see the README).
-# How it differs from the paper: see the README's "Study" section.
+# The study (`make study`): the paper's comparison at laptop scale, on 2 cores within 90 minutes
+# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost and
+# ReachabilityCost-NoDstb expert data, three replicates per arm (each its own exploration and
+# training seed on the same tasks and value maps), evaluated with both experts on 210 tasks in
+# three held-out buildings, and on 30 training tasks. No E2E agents: exploring data labels
+# waypoints only (see the README). How it differs from the paper: see the README's "Study".
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
@@ -24,8 +25,9 @@ buildings:
   test:
     - procedural: {seed: 101, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 103, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
 # 8 goals per training building with 6 starts each: one TTR map serves six episodes
-tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 50, seed: 0}
+tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 70, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
 # steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
 # kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
@@ -39,7 +41,8 @@ values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_
 # of narrow doors give no samples and cost the most time.
 generate: {experts: [reachability, heuristic, reachability-nodstb], replan_s: 0.5,
            episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
-train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4}
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4,
+        replicates: 3}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
            expert-reachability, expert-heuristic]

@@ -151,6 +151,9 @@ class TasksConfig:
     detour_max: float = _f(0.5, 0.0, 10.0)
     starts_per_goal: int = _f(1, 1, 1000, "training starts per goal: one TTR map serves them all")
     file: str = _f("", doc="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead")
+    test_file: str = _f(
+        "", doc="JSON task list for the held-out buildings only (instead of file's or sampled ones)"
+    )
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,13 @@ class TrainConfig:
     val_fraction: float = _f(0.1, 0.0, 0.9)
     split_by: str = _f("episode", doc="episode | building")
     seed: int = _f(0, 0)
+    replicates: int = _f(
+        1,
+        1,
+        100,
+        "independent replicates of every network: replicate r generates its data with "
+        "generate.seed + r and trains with train.seed + r",
+    )
 
 
 @dataclass(frozen=True)
@@ -238,6 +248,11 @@ class EvaluateConfig:
     episode_s: float = _f(80.0, 1.0, 1e4)
     plot_tasks: int = _f(4, 0, 100)
     train_tasks: int = _f(0, 0, 100000, "also drive this many training tasks, reported apart")
+    models: dict = _f(
+        {},
+        doc="name -> model file (model.pt from train, or its TorchScript export) that the agent "
+        "policy-<name> drives",
+    )
 
 
 @dataclass(frozen=True)
@@ -307,16 +322,17 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
 
 
 def _check_task_file(cfg: Config) -> None:
-    """Check the names in tasks.file at load time, before any stage writes (when it is readable)."""
-    if not cfg.tasks.file:
-        return
-    task_path = cfg.base_dir / cfg.tasks.file
-    try:
-        items = json.loads(task_path.read_text())
-    except (OSError, ValueError):
-        return  # missing or not JSON: read_task_file says so, naming the file
-    if isinstance(items, list):
-        task_file_names(items, str(task_path))
+    """Check the names in the task files at load time, before any stage writes (when readable)."""
+    for name in ("file", "test_file"):
+        if not getattr(cfg.tasks, name):
+            continue
+        task_path = cfg.base_dir / getattr(cfg.tasks, name)
+        try:
+            items = json.loads(task_path.read_text())
+        except (OSError, ValueError):
+            continue  # missing or not JSON: read_task_file says so, naming the file
+        if isinstance(items, list):
+            task_file_names(items, str(task_path))
 
 
 def _check_whole(cfg: Config, path: Path) -> None:
@@ -346,13 +362,20 @@ def _check_whole(cfg: Config, path: Path) -> None:
         raise ConfigError(
             f"{path}: evaluate.agents: empty; name at least one agent, e.g. wayptnav-reachability"
         )
+    _check_models(cfg, path)
     experts = sorted(CHOICES["generate.experts"])
     for agent in agents:
         kind, _, expert = agent.partition("-") if isinstance(agent, str) else ("", "", "")
-        if kind not in AGENT_KINDS or expert not in experts:
+        if kind == "policy" and expert not in cfg.evaluate.models:
+            raise ConfigError(
+                f"{path}: evaluate.agents: {agent!r} names no model of evaluate.models "
+                f"(it has {sorted(cfg.evaluate.models) or 'none'})"
+            )
+        if kind != "policy" and (kind not in AGENT_KINDS or expert not in experts):
             raise ConfigError(
                 f"{path}: evaluate.agents: {agent!r} is not <kind>-<expert> with kind "
-                f"one of {list(AGENT_KINDS)} and expert one of {experts}"
+                f"one of {list(AGENT_KINDS)} and expert one of {experts}, or policy-<name> "
+                "of evaluate.models"
             )
     if len(set(agents)) != len(agents):
         dupe = next(a for a in agents if agents.count(a) > 1)
@@ -365,6 +388,14 @@ def _check_whole(cfg: Config, path: Path) -> None:
             or hz <= 0
         ):
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
+
+
+def _check_models(cfg: Config, path: Path) -> None:
+    """evaluate.models maps names (they name agents and folders) to model file paths."""
+    for name, file in cfg.evaluate.models.items():
+        check_name(name, str(path), "evaluate.models (a model's name)")
+        if not isinstance(file, str) or not file:
+            raise ConfigError(f"{path}: evaluate.models.{name}: expected a model file's path")
 
 
 def _apply_override(data: dict, item: str, path: Path) -> None:
@@ -413,6 +444,7 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
         bool: isinstance(raw, bool),
         str: isinstance(raw, str),
         list: isinstance(raw, list),
+        dict: isinstance(raw, dict),
     }.get(origin, True)
     if not ok:
         raise ConfigError(f"{path}: {key}: expected {origin.__name__}, got {raw!r}")

@@ -128,17 +128,22 @@ def session_command(f):
     return _with_options(_global_options(top=False))(command)
 
 
-def _session(before: dict, after: dict) -> Session:
-    """The Session from the options before the command, overridden by those after it."""
+def _session(before: dict, after: dict, retarget=None) -> Session:
+    """The Session from the options before the command, overridden by those after it;
+    `retarget(config)` gives a command's own settings (with them, --tasks names held-out tasks)."""
     from pipelines.config import ConfigError, load_config
 
     merged = {k: before[k] if after[k] is None else after[k] for k in GLOBAL_NAMES}
     overrides = tuple(before["overrides"]) + tuple(after["overrides"])
-    tasks_file = merged["tasks_file"]
-    if tasks_file:
-        overrides += (f"tasks.file={Path(tasks_file).resolve()}",)
     try:
         config = load_config(merged["config_path"], list(overrides))
+        extra = tuple(retarget(config)) if retarget else ()
+        tasks_file = merged["tasks_file"]
+        if tasks_file:
+            field = "tasks.test_file" if extra else "tasks.file"
+            extra += (f"{field}={Path(tasks_file).resolve()}",)
+        if extra:
+            config = load_config(merged["config_path"], list(overrides + extra))
     except ConfigError as err:
         _fail(str(err))
     return Session(
@@ -214,9 +219,37 @@ def train(session, force):
 @FORCE
 @SCHEDULER
 @click.option("--replot", is_flag=True, help="Redraw plots and report from metrics.json only.")
-@session_command
-def evaluate(session, force, scheduler, replot):
-    """Closed-loop navigation of every agent in the held-out buildings: table, plots, report."""
+@click.option(
+    "--model",
+    "models",
+    multiple=True,
+    metavar="[NAME=]PATH|AGENT",
+    help="Drive this policy instead of the config's networks: a model.pt from train, its "
+    "TorchScript export, or a configured network agent such as wayptnav-reachability "
+    "(repeatable; the config's experts stay).",
+)
+@click.option(
+    "--building",
+    "buildings",
+    multiple=True,
+    metavar="ENTRY",
+    help="Evaluate in this building instead of buildings.test: a ROS map YAML, a mesh file or "
+    "an entry like '{procedural: {seed: 7}}' (repeatable). With --model or --building, "
+    "--tasks FILE holds the held-out tasks; without it tasks.test_per_building are sampled.",
+)
+@_with_options(_global_options(top=False))
+def evaluate(force, scheduler, replot, models, buildings, **given):
+    """Closed-loop navigation of every agent in the held-out buildings: table, plots, report.
+
+    Training artifacts are keyed by the training buildings only: a new held-out building or
+    policy redoes only the held-out value maps and the evaluation.
+    """
+    from pipelines.stages.retarget import overrides
+
+    def retarget(config):
+        return overrides(config, models, buildings)
+
+    session = _session(click.get_current_context().obj, given, retarget)
     _stage("evaluate", session, force, scheduler, replot=replot)
 
 

@@ -79,7 +79,7 @@ def test_an_expert_only_evaluation_depends_on_no_model(tmp_path):
     plan = make_plan(cfg, Store(tmp_path), fingerprints(cfg))
     from pipelines.stages.plan import evaluate_upstream
 
-    assert sorted(evaluate_upstream(cfg, plan.values, plan.train)) == ["values:dstb"]
+    assert sorted(evaluate_upstream(cfg, plan)) == ["test-values:dstb"]
 
 
 def test_exploration_changes_the_data_and_everything_after(tmp_path):
@@ -88,3 +88,68 @@ def test_exploration_changes_the_data_and_everything_after(tmp_path):
     assert flipped["compute-values"] == base["compute-values"]
     for stage in ("generate", "train", "evaluate"):
         assert set(flipped[stage]).isdisjoint(base[stage]), stage
+
+
+def rows(tmp_path, *overrides) -> dict:
+    """(stage, variant) -> key for the tiny config with the overrides."""
+    cfg = load_config(TINY, list(overrides))
+    return {(s, v): a.key for s, v, a in make_plan(cfg, Store(tmp_path), fingerprints(cfg)).rows()}
+
+
+ROOM = "{procedural: {seed: 7, width_m: 6, height_m: 5, corridor: false}}"
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        f"buildings.test=[{ROOM}]",
+        "tasks.test_per_building=3",
+        "evaluate.agents=[wayptnav-reachability, expert-reachability, expert-heuristic]",
+    ],
+)
+def test_held_out_settings_rekey_only_the_held_out_value_maps_and_the_evaluation(
+    tmp_path, override
+):
+    base, changed = rows(tmp_path), rows(tmp_path, override)
+    assert set(base) == set(changed)
+    moved = {row for row in base if base[row] != changed[row]}
+    assert ("evaluate", "") in moved
+    assert all(stage == "evaluate" or variant.startswith("test:") for stage, variant in moved)
+
+
+def test_training_settings_leave_the_held_out_value_maps_alone(tmp_path):
+    base = rows(tmp_path)
+    for override in ("tasks.train_per_building=5", "tasks.starts_per_goal=2"):
+        changed = rows(tmp_path, override)
+        assert changed[("compute-values", "test:dstb")] == base[("compute-values", "test:dstb")]
+        assert changed[("compute-values", "dstb")] != base[("compute-values", "dstb")]
+
+
+def test_a_replicate_is_keyed_by_its_seeds_alone(tmp_path):
+    one, three = rows(tmp_path), rows(tmp_path, "train.replicates=3")
+    assert all(three[row] == key for row, key in one.items() if row[0] != "evaluate")
+    seeded = rows(tmp_path, "generate.seed=2", "train.seed=2")
+    for stage, variant in one:
+        if stage in ("generate", "train"):
+            assert three[(stage, f"{variant}-r2")] == seeded[(stage, variant)]
+    assert len({k for (s, _), k in three.items() if s == "train"}) == 3 * 4
+    assert three[("evaluate", "")] != one[("evaluate", "")]
+
+
+def test_a_task_file_rekeys_each_split_by_its_own_tasks(tmp_path):
+    import json
+
+    def task(building, x):
+        return {"building": building, "start": [1.0, 1.0, 0.0], "goal": [x, 2.0]}
+
+    path = tmp_path / "tasks.json"
+    path.write_text(json.dumps([task("procedural-1", 2.0), task("procedural-2", 2.0)]))
+    base = rows(tmp_path, f"tasks.file={path}")
+    path.write_text(json.dumps([task("procedural-1", 2.0), task("procedural-2", 2.5)]))
+    moved = rows(tmp_path, f"tasks.file={path}")
+    assert moved[("compute-values", "dstb")] == base[("compute-values", "dstb")]
+    assert moved[("compute-values", "test:dstb")] != base[("compute-values", "test:dstb")]
+    held_out = tmp_path / "held-out.json"
+    held_out.write_text(json.dumps([task("procedural-2", 2.0)]))
+    alone = rows(tmp_path, f"tasks.file={path}", f"tasks.test_file={held_out}")
+    assert alone[("compute-values", "dstb")] == base[("compute-values", "dstb")]

@@ -3,6 +3,7 @@
 import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -75,7 +76,7 @@ def finished(tmp_path_factory):
 
 def test_all_stages_produce_their_artifacts(finished):
     ws, outputs = finished
-    for stage, count in zip(STAGES, (1, 2, 4, 1)):
+    for stage, count in zip(STAGES, (2, 2, 4, 1)):  # training and held-out value maps
         keys = [p for p in (ws / stage).iterdir() if p.is_dir()]
         assert len(keys) == count
         for key in keys:
@@ -118,10 +119,10 @@ def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
     before = snapshot(ws)
     start = time.perf_counter()
     out = reachnav(ws, "--workers", "1", "run").stdout
-    assert out.count("done already") == 8  # values, two datasets, four models, evaluation
+    assert out.count("done already") == 9  # two values, two datasets, four models, evaluation
     assert time.perf_counter() - start < 60
     status = reachnav(ws, "status").stdout
-    assert "missing" not in status and "partial" not in status and status.count("done") == 8
+    assert "missing" not in status and "partial" not in status and status.count("done") == 9
     table = reachnav(ws, "report").stdout
     assert "WayPtNav-ReachabilityCost | ours |" in table and "| paper |" in table
     assert "McNemar" in table and "hard" in table
@@ -196,7 +197,11 @@ def test_no_stage_reads_a_damaged_value_map_or_model(finished, tmp_path):
 
     ws = tmp_path / "ws"
     shutil.copytree(finished[0] / "compute-values", ws / "compute-values")
-    values = next(p for p in (ws / "compute-values").iterdir() if p.is_dir())
+    values = next(  # the training buildings' value maps, which generate reads
+        p.parent
+        for p in (ws / "compute-values").glob("*/tasks.json")
+        if json.loads(p.read_text())[0]["split"] == "train"
+    )
     ttc = next(values.glob("units/ttc-*"))
     chunk = next(
         p
@@ -240,7 +245,7 @@ def test_bad_input_is_one_clear_line(tmp_path):
     assert (
         proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch "
         "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, "
-        "epochs, augment_prob, val_fraction, split_by, seed)"
+        "epochs, augment_prob, val_fraction, split_by, seed, replicates)"
     )
 
 
@@ -367,3 +372,90 @@ def test_another_cap_works_end_to_end(tmp_path):
     tasks = json.loads((values / "manifest.json").read_text())["tasks"]
     assert all(t["reachable"] == (t["start_ttr"] < 0.999 * 50.0) for t in tasks)
     assert "samples" in out and any((tmp_path / "generate").glob("*/manifest.json"))
+
+
+def statuses(workspace, *args) -> dict:
+    """(stage, variant) -> state from `reachnav status`."""
+    out = {}
+    for line in reachnav(workspace, *args, "status").stdout.splitlines():
+        cols = line.split()
+        out[(cols[0], cols[1] if len(cols) == 4 else "")] = cols[-1]
+    return out
+
+
+def test_a_new_held_out_building_redoes_only_its_value_maps_and_the_evaluation(finished):
+    ws, _ = finished
+    room = "width_m: 6, height_m: 5, corridor: false, min_room_m: 2.5"
+    more = (
+        f"buildings.test=[{{procedural: {{seed: 2, {room}}}}}, {{procedural: {{seed: 4, {room}}}}}]"
+    )
+    states = statuses(ws, "--set", more)
+    to_do = {row for row, state in states.items() if state != "done"}
+    assert to_do == {("compute-values", "test:dstb"), ("evaluate", "")}
+    assert len(states) == 9  # every training-side artifact is listed, and done
+
+
+def write_room_map(folder: Path) -> Path:
+    """A 6 x 5 m ROS map (0.05 m cells): walls around and across, a 1.2 m door in the middle."""
+    free = np.full((100, 120), 254, np.uint8)
+    free[:3, :], free[-3:, :], free[:, :3], free[:, -3:] = 0, 0, 0, 0
+    free[:38, 58:62], free[62:, 58:62] = 0, 0  # the dividing wall at x = 3 m
+    (folder / "room.pgm").write_bytes(b"P5\n120 100\n255\n" + free.tobytes())
+    yaml = "image: room.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n"
+    (folder / "room.yaml").write_text(yaml + "occupied_thresh: 0.65\nfree_thresh: 0.2\n")
+    return folder / "room.yaml"
+
+
+def test_a_trained_policy_is_evaluated_in_a_ros_map_it_was_never_configured_with(
+    finished, tmp_path
+):
+    ws = tmp_path / "ws"
+    shutil.copytree(finished[0], ws)
+    before = statuses(ws)
+    tasks = [
+        {"building": "room", "start": [1.0, 1.2, 0.0], "goal": [4.8, 2.5]},
+        {"building": "room", "start": [1.0, 3.8, 0.0], "goal": [2.2, 3.0]},
+    ]
+    (tmp_path / "tasks.json").write_text(json.dumps(tasks))
+    model = next(
+        m
+        for m in (ws / "train").glob("*/manifest.json")
+        if (json.loads(m.read_text())["head"], json.loads(m.read_text())["expert"])
+        == ("wayptnav", "reachability")
+    )
+    reachnav(ws, "export", str(model.parent / "model.pt"), str(tmp_path / "scripted.pt"))
+    out = reachnav(
+        ws,
+        "evaluate",
+        "--model",
+        "wayptnav-reachability",
+        "--model",
+        f"scripted={tmp_path / 'scripted.pt'}",
+        "--building",
+        str(write_room_map(tmp_path)),
+        "--tasks",
+        str(tmp_path / "tasks.json"),
+    ).stdout
+    assert "compute-values [test:dstb]" in out and "on 2 held-out tasks" in out
+    report = Path(out.split("report: ")[-1].strip())
+    metrics = json.loads((report.parent / "metrics.json").read_text())
+    eager, scripted = (
+        metrics["episodes"][a] for a in ("WayPtNav-ReachabilityCost", "policy-scripted")
+    )
+    assert set(metrics["episodes"]) == {
+        "expert-reachability",
+        "WayPtNav-ReachabilityCost",
+        "policy-scripted",
+    }
+    assert all(
+        len(eps) == 2 and {e["building"] for e in eps} == {"room"}
+        for eps in metrics["episodes"].values()
+    )
+    assert [e["outcome"] for e in eager] == [
+        e["outcome"] for e in scripted
+    ]  # one network, two formats
+    assert "policy-scripted" in report.read_text()
+    assert (report.parent / "pictures" / "trajectories-room.png").stat().st_size > 0
+    assert (
+        statuses(ws) == before
+    )  # the configured run's artifacts, training side and all, untouched

@@ -59,3 +59,51 @@ class ControlAgent(NetworkAgent):
     def plan(self, state: np.ndarray, goal_xy: np.ndarray) -> Plan:
         """Plan the network's controls."""
         return self._remember(Plan.open_loop(self.predict(state, goal_xy)))
+
+
+class ScriptedNetwork:
+    """A TorchScript export (`reachnav export`) behind the trained network's predict interface."""
+
+    def __init__(self, module, head: str):
+        self.module = module
+        self.config = ModelHead(head)
+
+    def predict(self, image, goal, speed):
+        """Decoded outputs for uint8 images (B, H, W, 3), goals (B, 2) and speeds (B, 2)."""
+        return self.module(image, goal, speed)
+
+
+class ModelHead:
+    """The one config field an agent reads from a network: its head."""
+
+    def __init__(self, head: str):
+        self.head = head
+
+
+def load_network(path):
+    """A model.pt from `reachnav train`, or its TorchScript export; ValueError when neither."""
+    import json
+
+    from pipelines.learning.training import load_exported
+
+    if not _is_torchscript(path):
+        return load_exported(path)
+    extra = {"reachnav.json": ""}
+    module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra).eval()
+    try:
+        head = json.loads(extra["reachnav.json"])["head"]
+    except (ValueError, KeyError, TypeError):
+        raise ValueError("a TorchScript file without reachnav's metadata (reachnav.json)") from None
+    if head not in ("wayptnav", "e2e"):
+        raise ValueError(f"a TorchScript export of an unknown head {head!r}")
+    return ScriptedNetwork(module, head)
+
+
+def _is_torchscript(path) -> bool:
+    """Whether a file is a TorchScript archive (it holds code/ beside the data)."""
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        return False
+    with zipfile.ZipFile(path) as archive:
+        return any("/code/" in name for name in archive.namelist())

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from pipelines.evaluation import paper
 from pipelines.evaluation.metrics import BINS, EXPERT_PREFIX, OUTCOMES, check_document
+from pipelines.evaluation.replicates import replicate_report
 
 DASH = "–"
 BIN_LABELS = {"hard": "hard < 0.2 m", "medium": "medium 0.2-0.3 m", "easy": "easy > 0.3 m"}
@@ -255,6 +256,8 @@ def summary(doc: Mapping) -> str:
         "",
         difficulty_table(doc),
     ]
+    if doc.get("replicates"):
+        parts += ["", replicate_report(doc["replicates"])]
     if doc.get("training_tasks"):
         parts += [
             "",
@@ -292,6 +295,8 @@ def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
         "",
         difficulty_table(doc),
     ]
+    if doc.get("replicates"):
+        parts += ["", "## Replicated arms", "", replicate_report(doc["replicates"])]
     if doc.get("sweep"):
         parts += ["", "## Success against replan frequency", "", frequency_table(doc)]
     if doc.get("training_tasks"):
@@ -305,6 +310,8 @@ def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
             "",
             training_table(doc["training_tasks"]),
         ]
+        if doc["training_tasks"].get("replicates"):
+            parts += ["", replicate_report(doc["training_tasks"]["replicates"])]
     for caption, p in _pictures(pictures).items():
         link = Path(os.path.relpath(p.resolve(), out_dir.resolve())).as_posix()
         parts += ["", f"### {caption}", "", f"![{caption}]({link})"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -9,7 +10,7 @@ from pathlib import Path
 
 from pipelines.config import Config, ConfigError
 from pipelines.dynamics import CarLimits
-from pipelines.stages.plan import Plan, make_plan
+from pipelines.stages.plan import POLICY, Plan, make_plan, replicate_config
 from pipelines.store import UNITS, VALUES, Artifact, Store, StoreError, ttc_unit, ttr_unit
 from pipelines.world.camera_model import CameraSpec
 
@@ -61,8 +62,14 @@ def buildings_of(cfg: Config) -> list[tuple[str, object]]:
     return out
 
 
+def entries_by_name(cfg: Config) -> dict[str, dict]:
+    """Every configured building's entry by the building's name."""
+    return {b.name: e for (_, b), (_, e) in zip(buildings_of(cfg), building_entries(cfg))}
+
+
 def fingerprints(cfg: Config) -> dict:
-    """Content hashes of the building entries and the task file, for artifact keys."""
+    """Content hashes of what the artifacts read from outside the workspace: the building
+    entries, each split's tasks of the task files, and the policy files evaluation drives."""
     from pipelines.world.buildings import building_fingerprint
 
     prints = {
@@ -70,16 +77,55 @@ def fingerprints(cfg: Config) -> dict:
         for i, (split, e) in enumerate(building_entries(cfg))
     }
     if cfg.tasks.file:
-        path = Path(cfg.base_dir) / cfg.tasks.file
-        if not path.is_file():
-            raise ConfigError(f"{cfg.source}: tasks.file: {path} not found")
-        prints["tasks.file"] = hashlib.sha256(path.read_bytes()).hexdigest()
+        prints.update(_split_file_prints(_input_file(cfg, "tasks.file", cfg.tasks.file), cfg))
+    if cfg.tasks.test_file:
+        path = _input_file(cfg, "tasks.test_file", cfg.tasks.test_file)
+        prints["tasks.test_file"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    for name, file in cfg.evaluate.models.items():
+        path = _input_file(cfg, f"evaluate.models.{name}", file)
+        prints[f"{POLICY}:{name}"] = hashlib.sha256(path.read_bytes()).hexdigest()
     return prints
+
+
+def _input_file(cfg: Config, field: str, file: str) -> Path:
+    """A file the config names, resolved against its folder; ConfigError when it is missing."""
+    path = Path(cfg.base_dir) / file
+    if not path.is_file():
+        raise ConfigError(f"{cfg.source}: {field}: {path} not found")
+    return path
+
+
+def _split_file_prints(path: Path, cfg: Config) -> dict:
+    """Hashes of a task file's training and held-out tasks apart, so that a change to one split's
+    tasks re-keys only its value maps (a file that is not a JSON list hashes whole for both)."""
+    from pipelines.config import building_entry_name
+
+    data = path.read_bytes()
+    try:
+        items = json.loads(data)
+    except ValueError:
+        items = None
+    if not isinstance(items, list):
+        digest = hashlib.sha256(data).hexdigest()
+        return {"tasks.file:train": digest, "tasks.file:test": digest}
+    out = {}
+    for split in ("train", "test"):
+        known = {building_entry_name(e) for e in getattr(cfg.buildings, split)}
+        mine = [i for i in items if not isinstance(i, dict) or i.get("building") in known]
+        out[f"tasks.file:{split}"] = hashlib.sha256(
+            json.dumps(mine, sort_keys=True).encode()
+        ).hexdigest()
+    return out
 
 
 def plan_for(session) -> Plan:
     """The artifact plan of a CLI session."""
     return make_plan(session.config, Store(session.workspace), fingerprints(session.config))
+
+
+def replicate_session(session, replicate: int):
+    """The session with one replicate's config (its generate and train seeds)."""
+    return dataclasses.replace(session, config=replicate_config(session.config, replicate))
 
 
 def limits_of(cfg: Config) -> CarLimits:

@@ -23,19 +23,31 @@ def run(session, force: bool = False):
     cfg = session.config
     plan = common.plan_for(session)
     for variant, art in plan.values.items():
-        yield compute_variant(session, cfg, variant, art, force)
+        yield compute_variant(session, cfg, variant, "train", art, force)
+    yield from compute_test_values(session, plan, force)
 
 
-def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bool) -> str:
-    """One artifact: tasks, then units (TTC per building, TTR per task), then the manifest."""
-    skip = common.finished("compute-values", art, force)
+def compute_test_values(session, plan, force: bool = False):
+    """The held-out buildings' value maps of every variant evaluation needs; yields lines."""
+    for variant, art in plan.test_values.items():
+        yield compute_variant(session, session.config, variant, "test", art, force)
+
+
+def compute_variant(
+    session, cfg: Config, variant: str, split: str, art: Artifact, force: bool
+) -> str:
+    """One split's artifact: tasks, then units (TTC per building, TTR per goal), the manifest."""
+    label = f"compute-values [{_label(variant, split)}]"
+    skip = common.finished(label, art, force)
     if skip:
         return skip
     start = time.perf_counter()
     with art.lock():
-        buildings = common.buildings_of(cfg)
+        buildings = [(s, b) for s, b in common.buildings_of(cfg) if s == split]
+        if not buildings:
+            raise ConfigError(f"{cfg.source}: buildings.{split}: no buildings")
         check_memory(cfg, buildings, session.workers)
-        tasks = solved_tasks(cfg, variant, _tasks(cfg, art, buildings))
+        tasks = _tasks(cfg, art, split)
         units = _units(cfg, variant, buildings, tasks)
         report = run_units(
             solve_unit,
@@ -44,7 +56,7 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
             workers=session.workers,
             scheduler=session.scheduler,
             progress=session.progress,
-            desc=f"compute-values [{variant}]",
+            desc=label,
         )
         tasks, unreachable = _reachable(tasks, report.results)
         pictures = _pictures(art, [t for t in tasks if t["reachable"]][:3], buildings, cfg)
@@ -61,12 +73,17 @@ def compute_variant(session, cfg: Config, variant: str, art: Artifact, force: bo
             {},
         )
     wall = time.perf_counter() - start
-    return _closing_line(art, variant, report, len(tasks), len(unreachable), wall)
+    return _closing_line(art, label, report, len(tasks), len(unreachable), wall)
+
+
+def _label(variant: str, split: str) -> str:
+    """A value-map artifact's name in lines and bars: the variant, `test:` before held-out ones."""
+    return variant if split == "train" else f"test:{variant}"
 
 
 def _units(cfg: Config, variant: str, buildings, tasks: list[dict]) -> list[Unit]:
     """A TTC unit per building, then a TTR unit per goal."""
-    entries = {b.name: e for (_, b), (_, e) in zip(buildings, common.building_entries(cfg))}
+    entries = common.entries_by_name(cfg)
     units = [
         Unit(ttc_unit(b.name), _unit_args(cfg, variant, entries[b.name], None))
         for _, b in buildings
@@ -77,11 +94,11 @@ def _units(cfg: Config, variant: str, buildings, tasks: list[dict]) -> list[Unit
     ]
 
 
-def _closing_line(art: Artifact, variant: str, report, n_tasks: int, n_unreachable: int, wall):
+def _closing_line(art: Artifact, label: str, report, n_tasks: int, n_unreachable: int, wall):
     """What was solved, how many tasks the maps call unreachable, and any unconverged map."""
     capped = [n for n, r in report.results.items() if not r["stats"]["converged"]]
     line = (
-        report.line(f"compute-values [{variant}]", art.key)
+        report.line(label, art.key)
         + f", {n_tasks} tasks, {n_unreachable} of them unreachable by the value maps"
         f" (kept in evaluation, left out of training), {wall:.1f} s: {art.path}"
     )
@@ -93,49 +110,72 @@ def _closing_line(art: Artifact, variant: str, report, n_tasks: int, n_unreachab
     return line
 
 
-def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
-    """The task list, sampled once per artifact (or read from tasks.file), kept in the artifact."""
+def _tasks(cfg: Config, art: Artifact, split: str) -> list[dict]:
+    """One split's tasks, sampled once per artifact (or read from the task files), kept in it."""
     path = art.path / TASKS
     if path.is_file():
         return json.loads(path.read_text())
-    from pipelines.simulation.tasks import Task, TaskRules, sample_tasks, validate_task
+    from pipelines.simulation.tasks import Task, validate_task
 
-    by_name = {b.name: (split, b) for split, b in buildings}
-    if cfg.tasks.file:
-        tasks = read_task_file(Path(cfg.base_dir) / cfg.tasks.file, by_name)
+    buildings = common.buildings_of(cfg)
+    by_name = {b.name: (s, b) for s, b in buildings}
+    file = _task_file(cfg, split)
+    if file:
+        tasks = read_task_file(file, by_name)
+        if split == "test" and cfg.tasks.test_file:
+            _only_held_out(file, tasks, by_name)
+        tasks = [t for t in tasks if by_name[t.building][0] == split]
     else:
-        t = cfg.tasks
-        rules = TaskRules(
-            start_clearance=t.start_clearance,
-            goal_clearance=t.goal_clearance,
-            max_geodesic=t.max_geodesic,
-            min_geodesic=t.min_geodesic,
-            detour_max=t.detour_max,
-        )
-        tasks = []
-        for i, (split, b) in enumerate(buildings):
-            n = t.train_per_building if split == "train" else t.test_per_building
-            starts = t.starts_per_goal if split == "train" else 1
-            tasks += sample_tasks(
-                b.map,
-                n,
-                seed=t.seed * 1000 + i,
-                rules=rules,
-                building_name=b.name,
-                starts_per_goal=starts,
-            )
+        tasks = _sampled(cfg, [b for s, b in buildings if s == split], split)
     for task in tasks:
         validate_task(by_name[task.building][1].map, task)
-    data = [{**Task.to_dict(task), "split": by_name[task.building][0]} for task in tasks]
+    data = [{**Task.to_dict(task), "split": split} for task in tasks]
     write_json_atomic(path, data)
     return data
 
 
-def solved_tasks(cfg: Config, variant: str, tasks: list[dict]) -> list[dict]:
-    """The tasks whose TTR a variant solves: the training ones, and the test ones when needed."""
-    from pipelines.stages.plan import solves_test_tasks
+def _task_file(cfg: Config, split: str) -> Path | None:
+    """The file a split's tasks come from: tasks.test_file for held-out ones, else tasks.file."""
+    file = cfg.tasks.test_file if split == "test" and cfg.tasks.test_file else cfg.tasks.file
+    return Path(cfg.base_dir) / file if file else None
 
-    return [t for t in tasks if t["split"] == "train" or solves_test_tasks(cfg, variant)]
+
+def _only_held_out(path: Path, tasks: list, by_name: dict) -> None:
+    """tasks.test_file names held-out buildings only."""
+    for i, task in enumerate(tasks):
+        if by_name[task.building][0] != "test":
+            raise ConfigError(
+                f"{path}: task {i}: building {task.building!r} is a training building; "
+                "tasks.test_file holds tasks of the held-out buildings (buildings.test)"
+            )
+
+
+def _sampled(cfg: Config, buildings: list, split: str) -> list:
+    """Tasks sampled by the paper's rules in each building of a split; held-out buildings draw
+    from seeds of their own, so adding a training building leaves the test tasks as they are."""
+    from pipelines.simulation.tasks import TaskRules, sample_tasks
+
+    t = cfg.tasks
+    rules = TaskRules(
+        start_clearance=t.start_clearance,
+        goal_clearance=t.goal_clearance,
+        max_geodesic=t.max_geodesic,
+        min_geodesic=t.min_geodesic,
+        detour_max=t.detour_max,
+    )
+    n = t.train_per_building if split == "train" else t.test_per_building
+    offset = 0 if split == "train" else TEST_SEED_OFFSET
+    tasks = []
+    for i, b in enumerate(buildings):
+        tasks += sample_tasks(
+            b.map,
+            n,
+            seed=t.seed * 1000 + offset + i,
+            rules=rules,
+            building_name=b.name,
+            starts_per_goal=t.starts_per_goal if split == "train" else 1,
+        )
+    return tasks
 
 
 def read_task_file(path: Path, by_name: dict) -> list:
@@ -218,6 +258,7 @@ def _unit_args(cfg: Config, variant: str, entry: dict, task: dict | None) -> dic
     }
 
 
+TEST_SEED_OFFSET = 500  # task seeds of held-out building i: tasks.seed * 1000 + 500 + i
 BYTES_PER_NODE = 16  # float32 values, the stored copy, the solver's per-node scratch
 
 

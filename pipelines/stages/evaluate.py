@@ -10,7 +10,8 @@ from pathlib import Path
 from pipelines.config import Config, ConfigError
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, Plan, evaluate_upstream
+from pipelines.stages.compute_values import compute_variant
+from pipelines.stages.plan import EXPERT_VARIANT, POLICY, Plan, evaluate_upstream, replicate_name
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_json_atomic
 
@@ -18,6 +19,7 @@ EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
 CHUNK = 3  # tasks per unit: an agent whose episodes are slow still spreads over the workers
+NETWORKS = ("wayptnav", "e2e")  # agent kinds that drive a trained model of every replicate
 
 
 def run(session, force: bool = False, replot: bool = False):
@@ -27,6 +29,9 @@ def run(session, force: bool = False, replot: bool = False):
     if replot:
         yield redraw(session.config, art)
         return
+    for variant, values in plan.test_values.items():
+        if not values.done:  # held-out buildings new to this workspace: their value maps first
+            yield compute_variant(session, session.config, variant, "test", values, False)
     skip = common.finished("evaluate", art, force, _upstream(session.config, plan))
     if skip:
         yield f"{skip}\nreport: {art.path / REPORT}"
@@ -49,14 +54,12 @@ def frequencies(cfg: Config) -> list[float]:
 def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     """Run the units (agent x frequency), then metrics, pictures and the report."""
     cfg: Config = session.config
-    all_tasks = common.require(plan.values["dstb"], "the test tasks", "reachnav compute-values")[
-        "tasks"
-    ]
-    tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
-    if not tasks:
+    held_out = plan.test_values["dstb"]
+    tasks = common.require(held_out, "the test tasks", "reachnav compute-values")["tasks"]
+    if not tasks:  # the unreachable ones count too
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
     _check_inputs(cfg, plan)
-    units = _all_units(cfg, plan, tasks, training_sample(all_tasks, cfg.evaluate.train_tasks))
+    units = _all_units(cfg, plan, tasks, _training_sample(cfg, plan))
     start = time.perf_counter()
     with art.lock():
         report = run_units(
@@ -96,18 +99,35 @@ def _check_inputs(cfg: Config, plan: Plan) -> None:
             checked.add(upstream.key)
 
 
+def drivers(cfg: Config) -> list[tuple[str, int]]:
+    """(agent, replicate) of every driver: each network agent once per replicate."""
+    out = []
+    for agent in cfg.evaluate.agents:
+        kind = agent.partition("-")[0]
+        out += [(agent, r) for r in range(cfg.train.replicates if kind in NETWORKS else 1)]
+    return out
+
+
+def driver_label(cfg: Config, agent: str, replicate: int) -> str:
+    """A driver's name in the metrics: the agent's, with `-r<k>` when its arm is replicated."""
+    label = agent_label(agent)
+    replicated = agent.partition("-")[0] in NETWORKS and cfg.train.replicates > 1
+    return f"{label}-r{replicate}" if replicated else label
+
+
 def _all_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
-    """Every agent on the test tasks at each frequency, then on the training sample at the first."""
+    """Every driver on the test tasks at each frequency, then on the training sample at the
+    first."""
     units = [
         unit
         for hz in frequencies(cfg)
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, hz, tasks, "")
+        for agent, r in drivers(cfg)
+        for unit in _units(cfg, plan, (agent, r), hz, tasks, "")
     ]
     return units + [
         unit
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
+        for agent, r in drivers(cfg)
+        for unit in _units(cfg, plan, (agent, r), cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
     ]
 
 
@@ -125,7 +145,24 @@ def _outcome_lines(doc: dict) -> list[str]:
                 f" ({agg['n_success']}/{agg['n_episodes']})  collision "
                 f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %"
             )
+        for arm, est in d.get("replicates", {}).get("arms", {}).items():
+            lo, hi = est["interval_pct"]
+            lines.append(
+                f"  {arm:34s} success {est['success_pct']:5.1f} % [{lo:4.1f}, {hi:5.1f}]"
+                f" over {est['replicates']} replicates x {est['n_tasks']} tasks"
+            )
     return lines
+
+
+def _training_sample(cfg: Config, plan: Plan) -> list[dict]:
+    """The training tasks driven beside the held-out ones (evaluate.train_tasks of them)."""
+    if not cfg.evaluate.train_tasks:
+        return []
+    how = "reachnav compute-values"
+    return training_sample(
+        common.require(plan.values["dstb"], "the training tasks", how)["tasks"],
+        cfg.evaluate.train_tasks,
+    )
 
 
 def training_sample(tasks: list[dict], n: int) -> list[dict]:
@@ -141,15 +178,17 @@ def training_sample(tasks: list[dict], n: int) -> list[dict]:
 
 def _upstream(cfg: Config, plan: Plan) -> dict:
     """The artifacts evaluation reads."""
-    return evaluate_upstream(cfg, plan.values, plan.train)
+    return evaluate_upstream(cfg, plan)
 
 
-def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):
-    """One agent's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
+def _units(cfg: Config, plan: Plan, driver, hz: float, tasks: list[dict], suffix: str):
+    """One driver's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
+    name = replicate_name(*driver)
+    split = "train" if suffix else "test"
     return [
         Unit(
-            f"{agent}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
-            _unit_args(cfg, plan, agent, hz, tasks[i : i + CHUNK]),
+            f"{name}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
+            _unit_args(cfg, plan, driver, hz, tasks[i : i + CHUNK], split),
         )
         for i in range(0, len(tasks), CHUNK)
     ]
@@ -157,40 +196,43 @@ def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], su
 
 def _inputs(cfg: Config, plan: Plan) -> dict:
     """What the agents read, by description: the value maps of each expert, each network."""
-    out = {"the test tasks": plan.values["dstb"]}
-    for agent in cfg.evaluate.agents:
+    out = {"the test tasks": plan.test_values["dstb"]}
+    for agent, r in drivers(cfg):
         kind, _, expert = agent.partition("-")
         if kind == "expert":
-            out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
-        elif (kind, expert) in plan.train:
-            out[f"the model {agent}"] = plan.train[(kind, expert)]
+            out[f"the held-out value maps of {agent}"] = plan.test_values[EXPERT_VARIANT[expert]]
+            if cfg.evaluate.train_tasks:
+                out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
+        elif (kind, expert, r) in plan.train:
+            out[f"the model {replicate_name(agent, r)}"] = plan.train[(kind, expert, r)]
     return out
 
 
-def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
-    """Plain-data arguments of one (agent, frequency) unit; checks the upstream artifacts exist."""
+def _unit_args(cfg: Config, plan: Plan, driver, hz: float, tasks: list[dict], split: str) -> dict:
+    """Plain-data arguments of one (driver, frequency) unit; checks the upstream artifacts exist."""
+    agent, r = driver
     kind, _, expert = agent.partition("-")
     args = {
         "agent": agent,
+        "label": driver_label(cfg, agent, r),
         "hz": hz,
         "tasks": tasks,
         "config": cfg.to_dict(),
-        "entries": {
-            b.name: e
-            for (_, b), (_, e) in zip(common.buildings_of(cfg), common.building_entries(cfg))
-        },
+        "entries": common.entries_by_name(cfg),
         "base_dir": str(cfg.base_dir),
         "model": None,
         "values_dir": None,
     }
     if kind == "expert":
-        values = plan.values[EXPERT_VARIANT[expert]]
+        values = (plan.test_values if split == "test" else plan.values)[EXPERT_VARIANT[expert]]
         common.require(values, f"the value maps of {agent}", "reachnav compute-values")
         args["values_dir"] = str(values.path)
-    elif kind in ("wayptnav", "e2e"):
-        model = plan.train[(kind, expert)]
-        common.require(model, f"the model {agent}", "reachnav train")
+    elif kind in NETWORKS:
+        model = plan.train[(kind, expert, r)]
+        common.require(model, f"the model {replicate_name(agent, r)}", "reachnav train")
         args["model"] = str(model.path / MODEL_FILE)
+    elif kind == POLICY:
+        args["model"] = str(Path(cfg.base_dir) / cfg.evaluate.models[expert])
     else:
         raise ConfigError(
             f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
@@ -200,7 +242,7 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
 
 
 def evaluate_unit(
-    out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir
+    out: Path, agent, label, hz, tasks, config, entries, base_dir, model, values_dir
 ) -> dict:
     """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
     cfg = Config.from_dict(config)
@@ -215,6 +257,7 @@ def evaluate_unit(
     (out / EPISODES_FILE).write_text(json.dumps(episodes))
     return {
         "agent": agent,
+        "label": label,
         "hz": hz,
         "episodes": len(episodes),
         "success": sum(e["outcome"] == "success" for e in episodes),
@@ -245,9 +288,9 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
         return common.make_expert(cfg, expert, building, task, Path(values_dir))
     from pipelines.evaluation.agents import ControlAgent, WaypointAgent
 
-    net = load_model(model_path, kind)
+    net = load_model(model_path, None if kind == POLICY else kind)
     renderer = common.renderer_of(cfg, building)
-    if kind == "e2e":
+    if net.config.head == "e2e":
         return ControlAgent(net, renderer, steps)
     return WaypointAgent(net, renderer, steps, common.tracker_of(cfg))
 
@@ -255,13 +298,14 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
 _MODELS: dict = {}
 
 
-def load_model(path: str, kind: str):
-    """An exported model, loaded once per process, checked to be of the agent's kind."""
+def load_model(path: str, kind: str | None):
+    """An exported model or its TorchScript export, loaded once per process, checked to be of
+    the agent's kind (a policy agent takes the model's own)."""
     if path not in _MODELS:
-        from pipelines.learning.training import load_exported
+        from pipelines.evaluation.agents import load_network
 
         try:
-            _MODELS[path] = load_exported(path)
+            _MODELS[path] = load_network(path)
         except (
             ValueError,
             KeyError,
@@ -272,7 +316,7 @@ def load_model(path: str, kind: str):
         ) as err:
             raise StoreError(f"{path}: not a reachnav model export ({err})") from None
     net = _MODELS[path]
-    if net.config.head != kind:
+    if kind is not None and net.config.head != kind:
         raise StoreError(f"{path}: a {net.config.head} model, but the agent needs a {kind} model")
     return net
 
@@ -286,7 +330,7 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
     for u in units:  # in task order within each agent and frequency
         eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
         where = on_train if u.name.endswith(TRAIN_SUFFIX) else by_hz.setdefault(u.kwargs["hz"], {})
-        where.setdefault(agent_label(u.kwargs["agent"]), []).extend(eps)
+        where.setdefault(u.kwargs["label"], []).extend(eps)
     table = by_hz[cfg.evaluate.replan_hz]
     sweep = by_hz if len(by_hz) > 1 else None
     meta = {
@@ -296,6 +340,7 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
         "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)],
     }
     doc = metrics_document(table, _difficulty(table), sweep, meta=meta)
+    _add_replicates(cfg, doc, table)
     if on_train:
         doc["training_tasks"] = metrics_document(
             on_train,
@@ -307,7 +352,29 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
                 "difficulty_from": _difficulty_reference(on_train),
             },
         )
+        _add_replicates(cfg, doc["training_tasks"], on_train)
     return doc
+
+
+def _add_replicates(cfg: Config, doc: dict, table: dict) -> None:
+    """doc["replicates"]: each replicated arm's success and the paired effects against the
+    first, with intervals over tasks and training seeds (pipelines.evaluation.replicates)."""
+    from pipelines.evaluation.replicates import replicate_metrics
+
+    arms = [a for a in cfg.evaluate.agents if a.partition("-")[0] in NETWORKS]
+    if cfg.train.replicates < 2 or not arms:
+        return
+    outcomes = {
+        agent_label(a): {
+            f"r{r}": {
+                e["task"]["task_id"]: e["outcome"] == "success"
+                for e in table[driver_label(cfg, a, r)]
+            }
+            for r in range(cfg.train.replicates)
+        }
+        for a in arms
+    }
+    doc["replicates"] = replicate_metrics(outcomes, doc["difficulty"], agent_label(arms[0]))
 
 
 def _difficulty_reference(table: dict) -> str | None:

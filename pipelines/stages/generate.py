@@ -12,7 +12,7 @@ import numpy as np
 from pipelines.config import Config, ConfigError
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT
+from pipelines.stages.plan import EXPERT_VARIANT, replicate_name
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import EPISODES, Artifact, StoreError
 
@@ -23,13 +23,15 @@ TRAJECTORIES = "trajectories.npz"
 def run(session, force: bool = False):
     """Generate one dataset per configured expert; yields closing lines."""
     plan = common.plan_for(session)
-    for expert, art in plan.generate.items():
+    for (expert, r), art in plan.generate.items():
         values = plan.values[EXPERT_VARIANT[expert]]
-        yield generate_dataset(session, expert, art, values, plan.values["dstb"], force)
-    if len(plan.generate) > 1:
-        png = _comparison_path(plan.generate)
+        replicate = common.replicate_session(session, r)
+        yield generate_dataset(replicate, expert, art, values, plan.values["dstb"], force, r)
+    first = {e: a for (e, r), a in plan.generate.items() if r == 0}
+    if len(first) > 1:
+        png = _comparison_path(first)
         if force or not png.is_file():  # drawn once: a rerun of finished datasets writes nothing
-            compare_experts(session.config, plan.generate)
+            compare_experts(session.config, first)
         yield f"experts side by side: {png}"
 
 
@@ -83,13 +85,20 @@ def _episode_records(art: Artifact, units: list[str], episodes: list[dict]) -> l
 
 
 def generate_dataset(
-    session, expert: str, art: Artifact, values: Artifact, tasks_art: Artifact, force: bool
+    session,
+    expert: str,
+    art: Artifact,
+    values: Artifact,
+    tasks_art: Artifact,
+    force: bool,
+    replicate: int = 0,
 ) -> str:
     """Roll one expert out over the training tasks into shards, then write the manifest."""
     cfg: Config = session.config
     tasks = _training_tasks(cfg, expert, values)
     inputs = {"values": values, "tasks": tasks_art}
-    skip = common.finished(f"generate [{expert}]", art, force, inputs)
+    label = f"generate [{replicate_name(expert, replicate)}]"
+    skip = common.finished(label, art, force, inputs)
     if skip:
         return skip
     for upstream in dict.fromkeys([values, tasks_art]):
@@ -104,12 +113,12 @@ def generate_dataset(
             workers=session.workers,
             scheduler=session.scheduler,
             progress=session.progress,
-            desc=f"generate [{expert}]",
+            desc=label,
         )
         body = _manifest_body(cfg, art, expert, units, report.results)
         art.write_manifest(body, cfg.to_dict(), inputs)
     wall = time.perf_counter() - start
-    line = report.line(f"generate [{expert}]", art.key)
+    line = report.line(label, art.key)
     rate = f"{body['samples']} samples ({body['samples'] / max(wall, 1e-9):.1f}/s)"
     lines = [f"{line}, {rate}, {wall:.1f} s: {art.path}"]
     lines += [
@@ -162,12 +171,7 @@ def _manifest_body(cfg: Config, art: Artifact, expert: str, units, results: dict
 
 def shard_units(cfg: Config, expert: str, tasks: list[dict], values: Artifact) -> list[Unit]:
     """Consecutive episodes grouped into shards; each shard is a unit with plain-data arguments."""
-    entries = dict(
-        zip(
-            [b.name for _, b in common.buildings_of(cfg)],
-            [e for _, e in common.building_entries(cfg)],
-        )
-    )
+    entries = common.entries_by_name(cfg)
     per = cfg.generate.episodes_per_shard
     units = []
     for index, first in enumerate(range(0, len(tasks), per)):

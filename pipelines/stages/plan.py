@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from pipelines.config import Config
@@ -24,7 +25,9 @@ from pipelines.store import Artifact, Store
 # axis where the value falls both ways (up to 0.07 s lower at ridges); compute-values 11: cells
 # found by multiplying by 1 / spacing, not dividing (the same where the spacing is a power of
 # two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node).
-VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8}
+# compute-values 12, evaluate 9: the training buildings' value maps apart from the held-out
+# buildings' (test tasks sampled per held-out building, with seeds of their own), replicates.
+VERSIONS = {"compute-values": 12, "generate": 6, "train": 1, "evaluate": 9}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
@@ -33,22 +36,50 @@ EVALUATE_USES_OF_GENERATE = ("alpha", "horizon_s", "goal_radius")
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
 
+# The task settings a split's tasks do not depend on (the task files enter through fingerprints).
+NOT_READ_BY = {
+    "train": ("test_per_building", "file", "test_file"),
+    "test": ("train_per_building", "starts_per_goal", "file", "test_file"),
+}
+
+POLICY = "policy"  # agents `policy-<name>` drive the model file `evaluate.models[name]`
+
 
 @dataclass(frozen=True)
 class Plan:
-    """Every artifact of a run, keyed by what distinguishes it."""
+    """Every artifact of a run, keyed by what distinguishes it.
+
+    `values` are the training buildings' value maps, `test_values` the held-out buildings' (by
+    variant); `generate` is keyed by (expert, replicate), `train` by (head, expert, replicate).
+    """
 
     values: dict[str, Artifact]
-    generate: dict[str, Artifact]
-    train: dict[tuple[str, str], Artifact]
+    test_values: dict[str, Artifact]
+    generate: dict[tuple[str, int], Artifact]
+    train: dict[tuple[str, str, int], Artifact]
     evaluate: Artifact
 
     def rows(self) -> list[tuple[str, str, Artifact]]:
         """(stage, variant, artifact) for every artifact, in pipeline order."""
         out = [("compute-values", v, a) for v, a in self.values.items()]
-        out += [("generate", e, a) for e, a in self.generate.items()]
-        out += [("train", f"{h}-{e}", a) for (h, e), a in self.train.items()]
+        out += [("compute-values", f"test:{v}", a) for v, a in self.test_values.items()]
+        out += [("generate", replicate_name(e, r), a) for (e, r), a in self.generate.items()]
+        out += [("train", replicate_name(f"{h}-{e}", r), a) for (h, e, r), a in self.train.items()]
         return out + [("evaluate", "", self.evaluate)]
+
+
+def replicate_name(name: str, replicate: int) -> str:
+    """An arm's name for one replicate: the name itself for replicate 0, else `name-r<k>`."""
+    return name if replicate == 0 else f"{name}-r{replicate}"
+
+
+def replicate_config(cfg: Config, replicate: int) -> Config:
+    """The config of one replicate: generate.seed and train.seed moved on by its number."""
+    return dataclasses.replace(
+        cfg,
+        generate=dataclasses.replace(cfg.generate, seed=cfg.generate.seed + replicate),
+        train=dataclasses.replace(cfg.train, seed=cfg.train.seed + replicate),
+    )
 
 
 def evaluated_experts(cfg: Config) -> list[str]:
@@ -70,67 +101,102 @@ def trained_models(cfg: Config) -> list[tuple[str, str]]:
     return out
 
 
-def evaluate_upstream(cfg: Config, values: dict, train: dict) -> dict:
-    """What evaluation reads: the models its network agents drive, the test tasks' value maps and
-    those of its experts (an evaluation of the experts alone needs no model)."""
+def test_variants(cfg: Config) -> list[str]:
+    """The value-map variants of the held-out buildings: 'dstb' (its expert bins the tasks by
+    difficulty) and those of the evaluated experts."""
+    return sorted({"dstb"} | {EXPERT_VARIANT[e] for e in evaluated_experts(cfg)})
+
+
+def evaluate_upstream(cfg: Config, plan: Plan) -> dict:
+    """What evaluation reads: every replicate of the models its network agents drive, the
+    held-out buildings' value maps, and the training ones when it drives training tasks."""
     out = {}
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
         if head in ("wayptnav", "e2e"):
-            out[f"model:{head}-{expert}"] = train[(head, expert)]
-    variants = {"dstb"} | {EXPERT_VARIANT[e] for e in evaluated_experts(cfg)}
-    out.update({f"values:{v}": values[v] for v in sorted(variants)})
+            for r in range(cfg.train.replicates):
+                out[f"model:{replicate_name(agent, r)}"] = plan.train[(head, expert, r)]
+    out.update({f"test-values:{v}": plan.test_values[v] for v in test_variants(cfg)})
+    if cfg.evaluate.train_tasks:
+        out.update({f"values:{v}": plan.values[v] for v in test_variants(cfg)})
     return out
 
 
-def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
-    """What the value maps depend on."""
+def split_prints(fingerprints: dict, split: str) -> dict:
+    """The content hashes one split's value maps read: its buildings and its task file."""
+    files = {"train": ["tasks.file:train"], "test": ["tasks.test_file", "tasks.file:test"]}
+    prints = {k: v for k, v in fingerprints.items() if k.startswith(f"{split}:")}
+    task_file = next((k for k in files[split] if k in fingerprints), None)
+    if task_file:
+        prints["tasks"] = fingerprints[task_file]
+    return prints
+
+
+def values_semantic(cfg: Config, variant: str, split: str, fingerprints: dict) -> dict:
+    """What one split's value maps depend on."""
     robot = cfg.section("robot")
     if variant == "nodstb":
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
+    tasks = {k: v for k, v in cfg.section("tasks").items() if k not in NOT_READ_BY[split]}
     return {
+        "split": split,
         "robot": robot,
-        "buildings": buildings,
+        "buildings": split_prints(fingerprints, split),
         "resolution": cfg.buildings.resolution,
-        "tasks": cfg.section("tasks"),
+        "tasks": tasks,
         "values": cfg.section("values"),
-        "test_tasks": solves_test_tasks(cfg, variant),
     }
-
-
-def solves_test_tasks(cfg: Config, variant: str) -> bool:
-    """Whether a value-map variant solves the test tasks' TTR: 'dstb' always (its expert bins
-    them by difficulty), another only when an expert planning with it is evaluated."""
-    return variant == "dstb" or any(EXPERT_VARIANT[e] == variant for e in evaluated_experts(cfg))
 
 
 def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
-    """All artifact keys for a config; `fingerprints` are the building entries' content hashes."""
+    """All artifact keys for a config; `fingerprints` are the building entries', task files' and
+    policy files' content hashes (pipelines.stages.common.fingerprints)."""
     experts = list(dict.fromkeys(cfg.generate.experts + [e for _, e in trained_models(cfg)]))
     variants = sorted({EXPERT_VARIANT[e] for e in experts + evaluated_experts(cfg)} | {"dstb"})
-    values = {
-        v: store.artifact(
-            "compute-values", values_semantic(cfg, v, fingerprints), {}, VERSIONS["compute-values"]
-        )
-        for v in variants
-    }
-    gen_cfg = cfg.section("generate")
-    gen_cfg.pop("experts")
-    generate = {}
-    for expert in experts:
-        upstream = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
-        semantic = {**gen_cfg, "expert": expert, "camera": cfg.section("camera")}
-        generate[expert] = store.artifact("generate", semantic, upstream, VERSIONS["generate"])
-    train_cfg = cfg.section("train")
-    train_cfg.pop("heads")
-    train = {}
-    for head, expert in trained_models(cfg):
-        semantic = {**train_cfg, "head": head}
-        train[(head, expert)] = store.artifact(
-            "train", semantic, {"generate": generate[expert].key}, VERSIONS["train"]
-        )
-    upstream = {k: a.key for k, a in evaluate_upstream(cfg, values, train).items()}
+
+    def values_of(split: str, names) -> dict[str, Artifact]:
+        return {
+            v: store.artifact(
+                "compute-values",
+                values_semantic(cfg, v, split, fingerprints),
+                {},
+                VERSIONS["compute-values"],
+            )
+            for v in names
+        }
+
+    values, test_values = values_of("train", variants), values_of("test", test_variants(cfg))
+    generate, train = {}, {}
+    for r in range(cfg.train.replicates):
+        rcfg = replicate_config(cfg, r)
+        gen_cfg = rcfg.section("generate")
+        gen_cfg.pop("experts")
+        for expert in experts:
+            upstream = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
+            semantic = {**gen_cfg, "expert": expert, "camera": rcfg.section("camera")}
+            generate[(expert, r)] = store.artifact(
+                "generate", semantic, upstream, VERSIONS["generate"]
+            )
+        train_cfg = rcfg.section("train")
+        for name in ("heads", "replicates"):
+            train_cfg.pop(name)
+        for head, expert in trained_models(cfg):
+            train[(head, expert, r)] = store.artifact(
+                "train",
+                {**train_cfg, "head": head},
+                {"generate": generate[(expert, r)].key},
+                VERSIONS["train"],
+            )
+    plan = Plan(values, test_values, generate, train, None)
+    upstream = {k: a.key for k, a in evaluate_upstream(cfg, plan).items()}
     planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
-    semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera"), "planner": planner}
+    evaluate_cfg = cfg.section("evaluate")
+    evaluate_cfg.pop("models")  # the policies enter by their files' content
+    semantic = {
+        **evaluate_cfg,
+        "camera": cfg.section("camera"),
+        "planner": planner,
+        "policies": {k: v for k, v in fingerprints.items() if k.startswith(f"{POLICY}:")},
+    }
     evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
-    return Plan(values, generate, train, evaluate)
+    return dataclasses.replace(plan, evaluate=evaluate)

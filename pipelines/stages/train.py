@@ -8,22 +8,26 @@ import time
 
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
+from pipelines.stages.plan import replicate_name
 from pipelines.store import MODEL_FILE, Artifact, StoreError, file_digest
 
 
 def run(session, force: bool = False):
     """Train every model the config asks for; yields closing lines."""
     plan = common.plan_for(session)
-    for (head, expert), art in plan.train.items():
-        yield train_model(session, head, expert, art, plan.generate[expert], force)
+    for (head, expert, r), art in plan.train.items():
+        replicate = common.replicate_session(session, r)
+        yield train_model(replicate, head, expert, art, plan.generate[(expert, r)], force, r)
 
 
-def train_model(session, head: str, expert: str, art: Artifact, data: Artifact, force: bool) -> str:
+def train_model(
+    session, head: str, expert: str, art: Artifact, data: Artifact, force: bool, replicate=0
+) -> str:
     """Train one model from one generate artifact, resuming from its last checkpoint."""
     from pipelines.learning.training import train
 
     cfg: Config = session.config
-    label = f"train [{head}-{expert}]"
+    label = f"train [{replicate_name(f'{head}-{expert}', replicate)}]"
     common.require(data, f"the {expert} dataset", "reachnav generate")
     skip = common.finished(label, art, force, {"generate": data})
     if skip:
