@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,11 +50,11 @@ class Task:
         for key in ("task_id", "building", "start", "goal"):
             if key not in d:
                 raise TaskError(f"task {d.get('task_id', '?')}: missing field '{key}'")
-        start, goal = list(d["start"]), list(d["goal"])
-        if len(start) != 3 or len(goal) != 2:
+        start, goal = d["start"], d["goal"]
+        if not (_numbers(start, 3) and _numbers(goal, 2)):
             raise TaskError(
-                f"task {d['task_id']}: expected start [x, y, phi] and goal [x, y], "
-                f"got start {start} and goal {goal}"
+                f"task {d['task_id']}: expected start [x, y, phi] and goal [x, y] of numbers, "
+                f"got start {start!r} and goal {goal!r}"
             )
         return cls(
             str(d["task_id"]),
@@ -62,6 +63,17 @@ class Task:
             tuple(float(v) for v in goal),
             str(d.get("goal_id") or ""),
         )
+
+
+def _numbers(values, n: int) -> bool:
+    """True for a list or tuple of n numbers a float holds (NaN, inf: left to validate_task)."""
+    if not isinstance(values, (list, tuple)) or len(values) != n:
+        return False
+    return all(
+        isinstance(v, float)
+        or (isinstance(v, int) and not isinstance(v, bool) and abs(v) <= sys.float_info.max)
+        for v in values
+    )
 
 
 @dataclass(frozen=True)
@@ -89,8 +101,8 @@ class TaskRules:
             )
         if self.min_geodesic <= self.goal_radius:
             raise TaskError(
-                f"task rules: min_geodesic {self.min_geodesic} must exceed goal_radius "
-                f"{self.goal_radius}, else a task may start solved"
+                f"task rules: tasks.min_geodesic {self.min_geodesic} must exceed "
+                f"generate.goal_radius {self.goal_radius}, else a task may start solved"
             )
         if self.detour_max < 0 or self.attempts_per_task < 1:
             raise TaskError(
@@ -252,6 +264,12 @@ def check_task_names(task: Task) -> None:
 def validate_task(map: OccupancyMap, task: Task) -> None:
     """Raise TaskError (a ValueError) naming the task if its names, start or goal are unusable."""
     check_task_names(task)
+    for what, values in (("start", task.start), ("goal", task.goal)):
+        if not np.all(np.isfinite(np.asarray(values, float))):
+            raise TaskError(
+                f"task {task.task_id}: {what} {list(values)} has a non-finite coordinate "
+                "(need finite numbers)"
+            )
     start, goal = np.asarray(task.start[:2], float), np.asarray(task.goal, float)
     for what, xy in (("start", start), ("goal", goal)):
         if not map.inside(xy):
@@ -270,3 +288,31 @@ def validate_task(map: OccupancyMap, task: Task) -> None:
             f"task {task.task_id}: no collision-free path in {map.name} from the start "
             f"({start[0]:.3f}, {start[1]:.3f}) to the goal ({goal[0]:.3f}, {goal[1]:.3f})"
         )
+
+
+def check_start_outside_goal(map: OccupancyMap, task: Task, goal_radius: float) -> None:
+    """TaskError unless the start lies beyond the goal's success radius, by the straight-line
+    and by the episode runner's geodesic distance: a task solved at its start has no steps."""
+    from pipelines.simulation.episode import goal_metric
+
+    start, goal = np.asarray(task.start[:2], float), np.asarray(task.goal, float)
+    straight = float(np.hypot(*(start - goal)))
+    geodesic = float(goal_metric(map, goal)(start[None])[0])
+    if min(straight, geodesic) <= goal_radius:
+        raise TaskError(
+            f"task {task.task_id}: the start ({start[0]:.3f}, {start[1]:.3f}) lies within the "
+            f"goal radius (generate.goal_radius {goal_radius} m) of the goal "
+            f"({goal[0]:.3f}, {goal[1]:.3f}): {min(straight, geodesic):.3f} m away; "
+            f"a task must start outside it"
+        )
+
+
+def validate_tasks(tasks: list[Task], maps: dict, goal_radius: float, where: str) -> None:
+    """Check every task where it enters (names, finite, on its map, free, reachable, not solved at
+    its start); the first bad one is a TaskError naming `where` (a file or config) and the task."""
+    for task in tasks:
+        try:
+            validate_task(maps[task.building], task)
+            check_start_outside_goal(maps[task.building], task, goal_radius)
+        except TaskError as err:
+            raise TaskError(f"{where}: {err}") from None

@@ -98,7 +98,7 @@ def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
     path = art.path / TASKS
     if path.is_file():
         return json.loads(path.read_text())
-    from pipelines.simulation.tasks import Task, TaskRules, sample_tasks, validate_task
+    from pipelines.simulation.tasks import Task, TaskRules, sample_tasks, validate_tasks
 
     by_name = {b.name: (split, b) for split, b in buildings}
     if cfg.tasks.file:
@@ -111,6 +111,7 @@ def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
             max_geodesic=t.max_geodesic,
             min_geodesic=t.min_geodesic,
             detour_max=t.detour_max,
+            goal_radius=cfg.generate.goal_radius,
         )
         tasks = []
         for i, (split, b) in enumerate(buildings):
@@ -124,8 +125,10 @@ def _tasks(cfg: Config, art: Artifact, buildings) -> list[dict]:
                 building_name=b.name,
                 starts_per_goal=starts,
             )
-    for task in tasks:
-        validate_task(by_name[task.building][1].map, task)
+    where = str(Path(cfg.base_dir) / cfg.tasks.file) if cfg.tasks.file else cfg.source
+    validate_tasks(
+        tasks, {n: b.map for n, (_, b) in by_name.items()}, cfg.generate.goal_radius, where
+    )
     data = [{**Task.to_dict(task), "split": by_name[task.building][0]} for task in tasks]
     write_json_atomic(path, data)
     return data
@@ -151,7 +154,7 @@ def read_task_file(path: Path, by_name: dict) -> list:
         raise ConfigError(f"tasks.file: {path} not found")
     try:
         items = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+    except ValueError as err:  # JSONDecodeError, or bytes that are not UTF-8
         raise ConfigError(f"{path}: not valid JSON: {err}") from None
     if not isinstance(items, list):
         raise ConfigError(f"{path}: expected a JSON list of tasks")
@@ -165,7 +168,7 @@ def read_task_file(path: Path, by_name: dict) -> list:
         missing = [k for k in ("building", "start", "goal") if k not in item]
         if missing:
             raise ConfigError(f"{path}: task {i}: missing field {missing[0]!r}")
-        if item["building"] not in by_name:
+        if not isinstance(item["building"], str) or item["building"] not in by_name:
             raise ConfigError(
                 f"{path}: task {i}: unknown building {item['building']!r} "
                 f"(configured: {', '.join(by_name)})"
