@@ -120,6 +120,13 @@ def test_a_stopped_stage_ends_its_workers_and_starts_no_queued_unit(tmp_path, ho
     assert len(_pids(tmp_path / "pids")) == 2  # no queued unit started after the stop
     committed = (tmp_path / "ws" / "generate").glob("*/units/u[0-9]")
     assert not list(committed)
+    partials = list((tmp_path / "ws" / "generate").glob("*/units/*.partial"))
+    if how != "SIGKILL":  # issue 32: a stage that could clean up did, before it exited
+        assert not partials
+        return
+    assert len(partials) == 2  # a SIGKILLed stage's leftovers: the next run removes them
+    with Store(tmp_path / "ws").artifact("generate", {}, {}, 1).lock():
+        assert not list((tmp_path / "ws" / "generate").glob("*/units/*.partial"))
 
 
 # --force during another run, and paths out of the workspace

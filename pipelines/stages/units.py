@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pipelines.store import Artifact, file_digest, remove_path
+from pipelines.store import PARTIAL, Artifact, file_digest, remove_path
 
 UNIT_SUMMARY = "unit.json"
 
@@ -174,16 +174,33 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
                         yield futures[fut], fut.result()
             except BaseException:
                 _stop(pool)
+                drop_partials(artifact, todo)
                 raise
 
 
+STOP_WAIT_S = 5.0  # a terminated worker gets this long to exit before it is killed
+
+
 def _stop(pool: cf.ProcessPoolExecutor) -> None:
-    """Start no queued unit and drop the running ones now (their `.partial` folders are cleaned
-    at the next run) instead of waiting for them: Ctrl-C and SIGTERM end a stage at once."""
+    """Start no queued unit and drop the running ones now instead of waiting for them (Ctrl-C and
+    SIGTERM end a stage at once); returns once the workers are gone, so none writes after it."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         proc.terminate()
+    deadline = time.monotonic() + STOP_WAIT_S
+    for proc in processes:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join(1.0)
+
+
+def drop_partials(artifact: Artifact, units: list[Unit]) -> None:
+    """Remove the `.partial` folders of units that were dropped before they were committed."""
+    for unit in units:
+        final = artifact.unit_path(unit.name)
+        remove_path(final.with_name(final.name + PARTIAL))
 
 
 def _init_worker(parent: int, threads: int) -> None:
