@@ -29,6 +29,7 @@ MODEL_FILE = "model.pt"  # a trained network: weights and statistics, read with 
 TRAIN_METRICS = "metrics.jsonl"  # one line per training epoch
 LOSS_PLOT = "loss_curve.png"
 STAGES = ("compute-values", "generate", "train", "evaluate")
+MANIFEST_HEADER = ("stage", "key", "format_version", "config")  # every manifest has these
 
 
 def ttc_unit(building: str) -> str:
@@ -188,7 +189,27 @@ class Artifact:
             return None, f"{path}: damaged manifest, not valid JSON ({err})"
         if not isinstance(data, dict):
             return None, f"{path}: damaged manifest, expected a JSON object"
+        missing = self._incomplete(data)
+        if missing:
+            return None, f"{path}: damaged manifest, {missing}"
         return data, None
+
+    def _incomplete(self, data: dict) -> str | None:
+        """What a parsed manifest lacks (its header, this artifact's stage and key, a digest per
+        unit and file), or None when it is complete."""
+        absent = [k for k in MANIFEST_HEADER if k not in data]
+        if absent:
+            return f"incomplete (no {', '.join(absent)})"
+        if (data["stage"], data["key"]) != (self.stage, self.key):
+            return f"of another artifact ({data['stage']}/{data['key']})"
+        units, files = data.get("units") or {}, data.get("files") or {}
+        if not isinstance(units, dict) or not all(
+            isinstance(u, dict) and isinstance(u.get("digest"), str) for u in units.values()
+        ):
+            return "its units have no digests"
+        if not isinstance(files, dict) or not all(isinstance(d, str) for d in files.values()):
+            return "its files have no digests"
+        return None
 
     def manifest(self) -> dict:
         """The manifest, checked to be intact and of this artifact's format version."""

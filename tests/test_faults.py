@@ -253,6 +253,69 @@ def test_status_shows_a_damaged_manifest(tmp_path):
     assert shown.exit_code == 0 and shown.output.splitlines()[0].split()[-1] == "damaged"
 
 
+def _finished_workspace(tmp_path) -> tuple[list[str], list]:
+    """The tiny config's CLI arguments and its artifacts, each finished with a sound manifest."""
+    from pipelines.config import load_config
+    from pipelines.stages.common import fingerprints
+    from pipelines.stages.plan import make_plan
+
+    args = ["--config", "tests/data/tiny.yaml", "--workspace", str(tmp_path)]
+    cfg = load_config("tests/data/tiny.yaml")
+    arts = [a for _, _, a in make_plan(cfg, Store(tmp_path), fingerprints(cfg)).rows()]
+    for art in arts:
+        with art.lock():
+            art.write_manifest({"units": {}}, {}, {})
+    return args, arts
+
+
+@pytest.mark.parametrize("damage", ["truncated", "incomplete", "another config's, truncated"])
+def test_verify_fails_naming_each_damaged_manifest(tmp_path, damage):
+    from click.testing import CliRunner
+
+    from reachnav_cli.main import cli
+
+    args, arts = _finished_workspace(tmp_path)
+    assert CliRunner().invoke(cli, args + ["verify"]).exit_code == 0
+    if damage == "another config's, truncated":
+        other = Store(tmp_path).artifact("generate", {"other": 1}, {}, arts[1].version)
+        with other.lock():
+            other.write_manifest({"units": {}}, {}, {})
+        target = other.manifest_path
+    else:
+        target = arts[0].manifest_path
+    text = target.read_text()
+    target.write_text(text[: len(text) // 2] if "truncated" in damage else '{"units": {}}')
+    result = CliRunner().invoke(cli, args + ["verify"])
+    assert result.exit_code == 2, result.output
+    error = result.output.splitlines()[-1]
+    assert error.startswith("reachnav: error: 1 damaged manifests") and str(target) in error
+    assert sum(" ok" in line for line in result.output.splitlines()) == len(arts) - (
+        damage != "another config's, truncated"
+    )
+
+
+def _file_unit(out, text):
+    (out / "f.txt").write_text(text)
+    return {}
+
+
+def test_a_stage_that_redoes_a_damaged_manifest_says_so_and_rechecks_its_units(tmp_path):
+    art = Store(tmp_path).artifact("compute-values", {"a": 1}, {}, 1)
+    units = [Unit(f"u{i}", {"text": f"unit {i}"}) for i in range(2)]
+    with art.lock():
+        report = run_units(_file_unit, art, units, progress=False)
+        art.write_manifest({"units": report.results}, {}, {})
+    assert "redone" not in report.line("compute-values", art.key)
+    art.manifest_path.write_text(art.manifest_path.read_text()[:40])
+    (art.unit_path("u1") / "f.txt").write_text("tampered")  # unseen without the manifest's digest
+    with art.lock():
+        report = run_units(_file_unit, art, units, progress=False)
+    line = report.line("compute-values", art.key)
+    assert "1 units done, 1 skipped" in line
+    assert "redone after a damaged manifest, not valid JSON" in line
+    assert (art.unit_path("u1") / "f.txt").read_text() == "unit 1"
+
+
 # damage is refused, never used: a deleted chunk, a crafted or truncated file
 
 

@@ -38,13 +38,15 @@ class UnitReport:
     skipped: int = 0
     seconds: float = 0.0
     results: dict = field(default_factory=dict)
+    redone: str = ""  # why the artifact's manifest was damaged, when the run redid it
 
     def line(self, stage: str, key: str) -> str:
         """The closing line of a stage."""
         per = self.seconds / self.done if self.done else 0.0
-        return (
+        line = (
             f"{stage} {key}: {self.done} units done, {self.skipped} skipped, {per:.2f} s per unit"
         )
+        return line + (f", redone after a {self.redone}" if self.redone else "")
 
 
 def execute_unit(fn: Callable, artifact: Artifact, unit: Unit) -> dict:
@@ -79,12 +81,26 @@ def damaged_units(artifact: Artifact, recorded: dict) -> list[str]:
 
 def damaged(artifact: Artifact, manifest: dict) -> list[str]:
     """The units and top-level files (a model) of a manifest that no longer match their digests."""
-    bad = damaged_units(artifact, manifest.get("units", {}))
-    for name, digest in manifest.get("files", {}).items():
+    bad = damaged_units(artifact, manifest.get("units") or {})
+    for name, digest in (manifest.get("files") or {}).items():
         path = artifact.path / name
         if not path.is_file() or file_digest(path) != digest:
             bad.append(name)
     return bad
+
+
+def drop_unsound(artifact: Artifact, units: list[Unit]) -> None:
+    """Remove the committed units whose files no longer match the digest in their own summary."""
+    for unit in units:
+        folder = artifact.unit_path(unit.name)
+        if not folder.is_dir():
+            continue
+        try:
+            digest = read_unit(artifact, unit.name).get("digest")
+        except (OSError, ValueError, AttributeError):
+            digest = None
+        if digest != unit_digest(folder):
+            remove_path(folder)
 
 
 def repair(artifact: Artifact) -> list[str]:
@@ -116,8 +132,14 @@ def run_units(
     progress: bool = True,
     desc: str = "",
 ) -> UnitReport:
-    """Run the units not yet committed, skipping finished ones; results keyed by unit name."""
+    """Run the units not yet committed, skipping finished ones; results keyed by unit name.
+
+    Under a damaged manifest the units' digests are checked against their own summaries instead,
+    and the report says why the artifact is being redone."""
     report = UnitReport()
+    if artifact.damage:
+        report.redone = artifact.damage.split(": ", 1)[-1]
+        drop_unsound(artifact, units)
     todo = []
     for unit in units:
         if artifact.unit_done(unit.name):
