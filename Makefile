@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: install test demo study bench lint clean
+.PHONY: install test fuzz demo study bench lint clean
 
 install: $(STAMP)
 
@@ -23,7 +23,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: install
+	# includes tests/test_fuzz.py under the 'bounded' hypothesis profile (400 examples a test)
 	$(BIN)/pytest -n 2 --dist loadfile tests
+
+fuzz: install
+	# the property-based suite under the release profile (10,000 examples a test), with counts
+	REACHNAV_HYPOTHESIS_PROFILE=fuzz $(BIN)/pytest tests/test_fuzz.py --hypothesis-show-statistics
 
 demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run

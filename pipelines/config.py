@@ -293,8 +293,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
         raise ConfigError(f"{path}: config file not found")
     try:
         data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    except (yaml.YAMLError, ValueError) as err:  # ValueError: not UTF-8, an int too long
+        raise ConfigError(f"{path}: not valid YAML: {one_line(err)}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
     for item in overrides:
@@ -325,6 +325,11 @@ def _check_whole(cfg: Config, path: Path) -> None:
     for split in ("train", "test"):
         for i, entry in enumerate(getattr(cfg.buildings, split)):
             key = f"buildings.{split}[{i}]"
+            if not isinstance(entry, dict):
+                raise ConfigError(
+                    f"{path}: {key}: expected a mapping like {{procedural: {{seed: 0}}}}, "
+                    f"got {entry!r}"
+                )
             name = building_entry_name(entry)
             if name is None:
                 continue  # malformed entries are reported by the building loader, by entry
@@ -358,13 +363,16 @@ def _check_whole(cfg: Config, path: Path) -> None:
         dupe = next(a for a in agents if agents.count(a) > 1)
         raise ConfigError(f"{path}: evaluate.agents: {dupe!r} is listed twice")
     for hz in cfg.evaluate.sweep_hz:
-        if (
-            not isinstance(hz, (int, float))
-            or isinstance(hz, bool)
-            or not math.isfinite(hz)
-            or hz <= 0
-        ):
+        if not isinstance(hz, (int, float)) or isinstance(hz, bool) or not _finite(hz) or hz <= 0:
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
+
+
+def _finite(value: float) -> bool:
+    """math.isfinite, False for an integer beyond any float too (instead of OverflowError)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _apply_override(data: dict, item: str, path: Path) -> None:
@@ -378,7 +386,15 @@ def _apply_override(data: dict, item: str, path: Path) -> None:
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
             raise ConfigError(f"--set {key}: {part} is not a section")
-    node[parts[-1]] = yaml.safe_load(raw)
+    try:
+        node[parts[-1]] = yaml.safe_load(raw)
+    except (yaml.YAMLError, ValueError) as err:
+        raise ConfigError(f"--set {key}: {raw!r} is not a YAML value ({one_line(err)})") from None
+
+
+def one_line(err: BaseException) -> str:
+    """An error's text on one line (YAML's span several, pointing at the column)."""
+    return " ".join(str(err).split())
 
 
 def _build(cls, data: Any, prefix: str, path: Path):
@@ -387,9 +403,10 @@ def _build(cls, data: Any, prefix: str, path: Path):
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: {where}: expected a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
-        raise ConfigError(f"{path}: unknown key {prefix}{unknown[0]} (known: {', '.join(fields)})")
+        shown = unknown[0] if str(unknown[0]).isprintable() else repr(unknown[0])
+        raise ConfigError(f"{path}: unknown key {prefix}{shown} (known: {', '.join(fields)})")
     hints = typing.get_type_hints(cls)
     values = {
         name: _value(fields[name], hints[name], data[name], f"{prefix}{name}", path)
@@ -416,7 +433,10 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
     }.get(origin, True)
     if not ok:
         raise ConfigError(f"{path}: {key}: expected {origin.__name__}, got {raw!r}")
-    value = float(raw) if origin is float else raw
+    try:
+        value = float(raw) if origin is float else raw
+    except OverflowError:  # an integer beyond any float
+        value = math.inf
     if origin is float and not math.isfinite(value):
         raise ConfigError(f"{path}: {key}: {value!r} is not a finite number")
     lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
@@ -424,7 +444,7 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
         raise ConfigError(f"{path}: {key}: {value!r} is out of range [{lo}, {hi}]")
     choices = CHOICES.get(key)
     items = value if isinstance(value, list) else [value]
-    bad = [v for v in items if choices and v not in choices]
+    bad = [v for v in items if choices and not (isinstance(v, str) and v in choices)]
     if bad:
         raise ConfigError(f"{path}: {key}: {bad[0]!r} is not one of {sorted(choices)}")
     return value

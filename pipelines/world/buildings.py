@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -68,13 +69,46 @@ def load_building(entry: dict, base_dir) -> Building:
     if kind == "rosmap":
         omap = load_rosmap(path, name=name)
         return Building(omap.name, omap, kind)
-    options = {k: entry[k] for k in MESH_OPTIONS if k in entry}
-    if "band" in options:
-        options["band"] = tuple(options["band"])
     from pipelines.world.mesh import load_mesh_building
 
-    omap, scene = load_mesh_building(path, name=name, **options)
+    omap, scene = load_mesh_building(path, name=name, **mesh_options(entry))
     return Building(omap.name, omap, kind, mesh=scene)
+
+
+def mesh_options(entry: dict) -> dict:
+    """The loader options of a mesh entry, checked; MapError naming the entry and the key."""
+    from pipelines.world.mesh import UP_AXES
+
+    def bad(key: str, expected: str):
+        return MapError(f"building entry {entry!r}: {key}: expected {expected}, got {entry[key]!r}")
+
+    options = {k: entry[k] for k in MESH_OPTIONS if k in entry}
+    if "resolution" in options and not (
+        _finite(options["resolution"]) and 0.005 <= options["resolution"] <= 1.0
+    ):
+        raise bad("resolution", "a cell size in [0.005, 1.0] m")
+    if "band" in options:
+        band = options["band"]
+        if not (isinstance(band, (list, tuple)) and len(band) == 2 and all(map(_finite, band))):
+            raise bad("band", "[low, high] heights in metres")
+        if not band[0] < band[1]:
+            raise bad("band", "[low, high] with low < high")
+        options["band"] = (float(band[0]), float(band[1]))
+    if "up_axis" in options and options["up_axis"] not in UP_AXES:
+        raise bad("up_axis", f"one of {', '.join(UP_AXES)}")
+    if "floor_z" in options and not (options["floor_z"] is None or _finite(options["floor_z"])):
+        raise bad("floor_z", "a height in metres")
+    return options
+
+
+def _finite(value) -> bool:
+    """True for a finite real number (not a bool) that a float holds."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond any float
+        return False
 
 
 def procedural_spec(entry: dict) -> ProceduralSpec:

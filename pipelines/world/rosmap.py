@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -60,21 +61,25 @@ def read_metadata(yaml_path: Path) -> dict:
     meta = {**DEFAULTS, **meta}
     try:
         _check(meta)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         raise MapError(f"{yaml_path}: {err}") from None
-    meta["image"] = (yaml_path.parent / str(meta["image"])).resolve()
+    if not isinstance(meta["image"], str) or not meta["image"]:
+        raise MapError(f"{yaml_path}: image must be a file name, got {meta['image']!r}")
+    meta["image"] = (yaml_path.parent / meta["image"]).resolve()
     return meta
 
 
 def _check(meta: dict) -> None:
     """Normalise and validate the fields; raise ValueError naming the bad one."""
     meta["resolution"] = float(meta["resolution"])
-    if not meta["resolution"] > 0:
-        raise ValueError(f"resolution must be > 0, got {meta['resolution']}")
+    if not 0 < meta["resolution"] < math.inf:
+        raise ValueError(f"resolution must be a finite number > 0, got {meta['resolution']}")
     origin = meta["origin"]
     if not isinstance(origin, (list, tuple)) or len(origin) != 3:
         raise ValueError(f"origin must be [x, y, yaw], got {origin!r}")
     meta["origin"] = [float(v) for v in origin]
+    if not all(math.isfinite(v) for v in meta["origin"]):
+        raise ValueError(f"origin must be finite numbers [x, y, yaw], got {origin!r}")
     if meta["origin"][2] != 0.0:
         raise ValueError(f"origin yaw {meta['origin'][2]} is not supported (only 0)")
     if meta["mode"] not in MODES:
