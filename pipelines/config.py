@@ -325,14 +325,10 @@ def _check_whole(cfg: Config, path: Path) -> None:
     for split in ("train", "test"):
         for i, entry in enumerate(getattr(cfg.buildings, split)):
             key = f"buildings.{split}[{i}]"
-            if not isinstance(entry, dict):
-                raise ConfigError(
-                    f"{path}: {key}: expected a mapping like {{procedural: {{seed: 0}}}}, "
-                    f"got {entry!r}"
-                )
+            _check_entry(entry, f"{path}: {key}")
             name = building_entry_name(entry)
             if name is None:
-                continue  # malformed entries are reported by the building loader, by entry
+                continue  # an entry whose file is missing is reported by the building loader
             field_name = f"{key}.name" if isinstance(entry, dict) and entry.get("name") else key
             check_name(name, str(path), f"{field_name} (building name)")
             if name in seen:
@@ -365,6 +361,18 @@ def _check_whole(cfg: Config, path: Path) -> None:
     for hz in cfg.evaluate.sweep_hz:
         if not isinstance(hz, (int, float)) or isinstance(hz, bool) or not _finite(hz) or hz <= 0:
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
+
+
+def _check_entry(entry, where: str) -> None:
+    """A building entry's shape (one source, known keys, a valid procedural spec); ConfigError
+    naming the file and key, before any stage runs."""
+    from pipelines.world.buildings import check_entry  # the world layer imports this module
+    from pipelines.world.occupancy import MapError
+
+    try:
+        check_entry(entry)
+    except MapError as err:
+        raise ConfigError(f"{where}: {err}") from None
 
 
 def _finite(value: float) -> bool:

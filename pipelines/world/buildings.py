@@ -111,6 +111,13 @@ def _finite(value) -> bool:
         return False
 
 
+def check_entry(entry) -> None:
+    """MapError naming the entry unless it has one source, known keys and, when procedural, a
+    valid spec (files and mesh options are checked where they are loaded)."""
+    if _kind(entry) == "procedural":
+        procedural_spec(entry)
+
+
 def procedural_spec(entry: dict) -> ProceduralSpec:
     """The ProceduralSpec of a `{procedural: {...}}` entry; unknown fields are errors."""
     fields = entry["procedural"]
@@ -159,11 +166,12 @@ def _kind(entry) -> str:
     kinds = [k for k in SOURCES if k in entry]
     if len(kinds) != 1:
         raise MapError(f"building entry {entry!r}: expected exactly one of {', '.join(SOURCES)}")
-    extra = sorted(set(entry) - {kinds[0], *ENTRY_KEYS[kinds[0]]})
+    extra = sorted(set(entry) - {kinds[0], *ENTRY_KEYS[kinds[0]]}, key=str)
     if extra:
         allowed = ", ".join(ENTRY_KEYS[kinds[0]])
+        shown = ", ".join(str(k) if str(k).isprintable() else repr(k) for k in extra)
         raise MapError(
-            f"building entry {entry!r}: unknown key(s) {', '.join(map(str, extra))}; "
+            f"building entry {entry!r}: unknown key(s) {shown}; "
             f"a {kinds[0]} entry also takes: {allowed}"
         )
     return kinds[0]
