@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: install
-	# includes tests/test_fuzz.py under the 'bounded' hypothesis profile (400 examples a test)
-	$(BIN)/pytest -n 2 --dist loadfile tests
+	# includes tests/test_fuzz.py under the 'bounded' hypothesis profile (400 examples a test);
+	# the statistics say how many each property-based test tried
+	$(BIN)/pytest -n 2 --dist loadfile --hypothesis-show-statistics tests
 
 fuzz: install
 	# the property-based suite under the release profile (10,000 examples a test), with counts
