@@ -5,10 +5,12 @@ line in the CLI) naming the file and key; never a traceback, never a finished-lo
 Examples per test come from the hypothesis profile (tests/conftest.py): 'bounded' in `make test`,
 'fuzz' in `make fuzz`."""
 
+import atexit
 import dataclasses
 import io
 import json
 import math
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -38,6 +40,7 @@ KEYS = sorted(
     for f in dataclasses.fields(getattr(Config(), name))
 )
 WORK = Path(tempfile.mkdtemp(prefix="reachnav-fuzz-"))  # files rewritten by every example
+atexit.register(shutil.rmtree, WORK, True)
 
 scalars = st.one_of(
     st.none(),
