@@ -49,10 +49,10 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (11, "7e8d628366e8"),
-    "generate": (6, "52ddf107d324"),
-    "train": (1, "07d5e7d8a113"),
-    "evaluate": (8, "54b49a05d8b8"),
+    "compute-values": (12, "bba9e2309dc7"),
+    "generate": (6, "d07e50b70a58"),
+    "train": (1, "a3c56131b487"),
+    "evaluate": (9, "cb4ff4bc3db2"),
 }
 
 

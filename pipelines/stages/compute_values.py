@@ -115,7 +115,7 @@ def _tasks(cfg: Config, art: Artifact, split: str) -> list[dict]:
     path = art.path / TASKS
     if path.is_file():
         return json.loads(path.read_text())
-    from pipelines.simulation.tasks import Task, validate_task
+    from pipelines.simulation.tasks import Task, validate_tasks
 
     buildings = common.buildings_of(cfg)
     by_name = {b.name: (s, b) for s, b in buildings}
@@ -127,8 +127,10 @@ def _tasks(cfg: Config, art: Artifact, split: str) -> list[dict]:
         tasks = [t for t in tasks if by_name[t.building][0] == split]
     else:
         tasks = _sampled(cfg, [b for s, b in buildings if s == split], split)
-    for task in tasks:
-        validate_task(by_name[task.building][1].map, task)
+    where = str(file) if file else cfg.source
+    validate_tasks(
+        tasks, {n: b.map for n, (_, b) in by_name.items()}, cfg.generate.goal_radius, where
+    )
     data = [{**Task.to_dict(task), "split": split} for task in tasks]
     write_json_atomic(path, data)
     return data
@@ -162,6 +164,7 @@ def _sampled(cfg: Config, buildings: list, split: str) -> list:
         max_geodesic=t.max_geodesic,
         min_geodesic=t.min_geodesic,
         detour_max=t.detour_max,
+        goal_radius=cfg.generate.goal_radius,
     )
     n = t.train_per_building if split == "train" else t.test_per_building
     offset = 0 if split == "train" else TEST_SEED_OFFSET
@@ -191,7 +194,7 @@ def read_task_file(path: Path, by_name: dict) -> list:
         raise ConfigError(f"tasks.file: {path} not found")
     try:
         items = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
+    except ValueError as err:  # JSONDecodeError, or bytes that are not UTF-8
         raise ConfigError(f"{path}: not valid JSON: {err}") from None
     if not isinstance(items, list):
         raise ConfigError(f"{path}: expected a JSON list of tasks")
@@ -205,7 +208,7 @@ def read_task_file(path: Path, by_name: dict) -> list:
         missing = [k for k in ("building", "start", "goal") if k not in item]
         if missing:
             raise ConfigError(f"{path}: task {i}: missing field {missing[0]!r}")
-        if item["building"] not in by_name:
+        if not isinstance(item["building"], str) or item["building"] not in by_name:
             raise ConfigError(
                 f"{path}: task {i}: unknown building {item['building']!r} "
                 f"(configured: {', '.join(by_name)})"

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from pipelines.store import Artifact, file_digest, remove_path
+from pipelines.store import PARTIAL, Artifact, file_digest, remove_path
 
 UNIT_SUMMARY = "unit.json"
 
@@ -38,13 +38,15 @@ class UnitReport:
     skipped: int = 0
     seconds: float = 0.0
     results: dict = field(default_factory=dict)
+    redone: str = ""  # why the artifact's manifest was damaged, when the run redid it
 
     def line(self, stage: str, key: str) -> str:
         """The closing line of a stage."""
         per = self.seconds / self.done if self.done else 0.0
-        return (
+        line = (
             f"{stage} {key}: {self.done} units done, {self.skipped} skipped, {per:.2f} s per unit"
         )
+        return line + (f", redone after a {self.redone}" if self.redone else "")
 
 
 def execute_unit(fn: Callable, artifact: Artifact, unit: Unit) -> dict:
@@ -79,12 +81,26 @@ def damaged_units(artifact: Artifact, recorded: dict) -> list[str]:
 
 def damaged(artifact: Artifact, manifest: dict) -> list[str]:
     """The units and top-level files (a model) of a manifest that no longer match their digests."""
-    bad = damaged_units(artifact, manifest.get("units", {}))
-    for name, digest in manifest.get("files", {}).items():
+    bad = damaged_units(artifact, manifest.get("units") or {})
+    for name, digest in (manifest.get("files") or {}).items():
         path = artifact.path / name
         if not path.is_file() or file_digest(path) != digest:
             bad.append(name)
     return bad
+
+
+def drop_unsound(artifact: Artifact, units: list[Unit]) -> None:
+    """Remove the committed units whose files no longer match the digest in their own summary."""
+    for unit in units:
+        folder = artifact.unit_path(unit.name)
+        if not folder.is_dir():
+            continue
+        try:
+            digest = read_unit(artifact, unit.name).get("digest")
+        except (OSError, ValueError, AttributeError):
+            digest = None
+        if digest != unit_digest(folder):
+            remove_path(folder)
 
 
 def repair(artifact: Artifact) -> list[str]:
@@ -116,8 +132,14 @@ def run_units(
     progress: bool = True,
     desc: str = "",
 ) -> UnitReport:
-    """Run the units not yet committed, skipping finished ones; results keyed by unit name."""
+    """Run the units not yet committed, skipping finished ones; results keyed by unit name.
+
+    Under a damaged manifest the units' digests are checked against their own summaries instead,
+    and the report says why the artifact is being redone."""
     report = UnitReport()
+    if artifact.damage:
+        report.redone = artifact.damage.split(": ", 1)[-1]
+        drop_unsound(artifact, units)
     todo = []
     for unit in units:
         if artifact.unit_done(unit.name):
@@ -174,16 +196,33 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
                         yield futures[fut], fut.result()
             except BaseException:
                 _stop(pool)
+                drop_partials(artifact, todo)
                 raise
 
 
+STOP_WAIT_S = 5.0  # a terminated worker gets this long to exit before it is killed
+
+
 def _stop(pool: cf.ProcessPoolExecutor) -> None:
-    """Start no queued unit and drop the running ones now (their `.partial` folders are cleaned
-    at the next run) instead of waiting for them: Ctrl-C and SIGTERM end a stage at once."""
+    """Start no queued unit and drop the running ones now instead of waiting for them (Ctrl-C and
+    SIGTERM end a stage at once); returns once the workers are gone, so none writes after it."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in processes:
         proc.terminate()
+    deadline = time.monotonic() + STOP_WAIT_S
+    for proc in processes:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.exitcode is None:
+            proc.kill()
+            proc.join(1.0)
+
+
+def drop_partials(artifact: Artifact, units: list[Unit]) -> None:
+    """Remove the `.partial` folders of units that were dropped before they were committed."""
+    for unit in units:
+        final = artifact.unit_path(unit.name)
+        remove_path(final.with_name(final.name + PARTIAL))
 
 
 def _init_worker(parent: int, threads: int) -> None:
