@@ -11,8 +11,9 @@ buildings:
   # 10 x 8 m plans (small: short TTR windows, fast solves) with rooms of 4 to 8 m and doors of
   # 0.9 to 1.2 m, none narrow, 5% furniture: wide doors let the heuristic expert through some of
   # them (the old demo's 0.6 to 1.0 m doors stopped it on 10 of 10 held-out tasks) and make the
-  # doors learnable from a few thousand samples. Six buildings, not two: with three, the network
-  # reached 1 of 10 held-out goals; the variety of plans is what it generalises from.
+  # doors learnable from a few thousand samples. Six buildings, not two: with three (4,156
+  # samples) the network reached 1 of 10 held-out goals, with six 6 of 10 (the sampled test tasks
+  # change with the building list, so those were not the same 10 tasks).
   train:
     - procedural: {seed: 1, width_m: 10, height_m: 8, door_width_m: [0.9, 1.2], narrow_door_fraction: 0.0, min_room_m: 4.0, max_room_m: 8.0, clutter_density: 0.05}
     - procedural: {seed: 2, width_m: 10, height_m: 8, door_width_m: [0.9, 1.2], narrow_door_fraction: 0.0, min_room_m: 4.0, max_room_m: 8.0, clutter_density: 0.05}
