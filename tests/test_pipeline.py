@@ -459,3 +459,13 @@ def test_a_trained_policy_is_evaluated_in_a_ros_map_it_was_never_configured_with
     assert (
         statuses(ws) == before
     )  # the configured run's artifacts, training side and all, untouched
+
+
+def test_train_says_it_redoes_a_model_whose_manifest_was_damaged(finished, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(finished[0], ws)
+    manifest = next((ws / "train").glob("*/manifest.json"))
+    manifest.write_text(manifest.read_text()[:50])
+    out = reachnav(ws, "--workers", "1", "train").stdout
+    assert f"{manifest.parent.name}: " in out and "redone after a damaged manifest" in out
+    assert out.count("redone after") == 1 and out.count("done already") == 3

@@ -51,7 +51,7 @@ STAGE_CODE = {
 REVIEWED = {
     "compute-values": (12, "bba9e2309dc7"),
     "generate": (6, "d07e50b70a58"),
-    "train": (1, "a3c56131b487"),
+    "train": (1, "b96f06bd9d1a"),
     "evaluate": (9, "cb4ff4bc3db2"),
 }
 

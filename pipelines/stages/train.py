@@ -32,6 +32,7 @@ def train_model(
     skip = common.finished(label, art, force, {"generate": data})
     if skip:
         return skip
+    redone = art.damage  # a damaged manifest of a model: said in the closing line
     manifest = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
     shards = _shards(data, expert, manifest)
     split = _split(cfg, manifest, shards)
@@ -66,9 +67,10 @@ def train_model(
                 {"generate": data},
             )
     wall = time.perf_counter() - start
+    why = f", redone after a {redone.split(': ', 1)[-1]}" if redone else ""
     return (
         f"{label} {art.key}: {summary['steps']} steps, val loss {summary['final_val_loss']:.4f} "
-        f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s: {art.path}"
+        f"(mean baseline {summary['val_loss_mean_baseline']:.4f}), {wall:.1f} s{why}: {art.path}"
     )
 
 
