@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: install test demo study bench lint clean
+.PHONY: install test fuzz demo study bench lint clean
 
 install: $(STAMP)
 
@@ -23,15 +23,21 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: install
-	$(BIN)/pytest -n 2 --dist loadfile tests
+	# includes tests/test_fuzz.py under the 'bounded' hypothesis profile (400 examples a test);
+	# the statistics say how many each property-based test tried
+	$(BIN)/pytest -n 2 --dist loadfile --hypothesis-show-statistics tests
+
+fuzz: install
+	# the property-based suite under the release profile (10,000 examples a test), with counts
+	REACHNAV_HYPOTHESIS_PROFILE=fuzz $(BIN)/pytest tests/test_fuzz.py --hypothesis-show-statistics
 
 demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml): 20 min on the 2-core machine it
-	# was measured on, where the solves run best as two single-threaded workers and the rest as
-	# one process whose kernels use both cores
+	# the paper's comparison at laptop scale (configs/study.yaml: three replicates per arm, 210
+	# held-out tasks in three buildings); the solves run best as two single-threaded workers and
+	# the rest as one process whose kernels use both cores; `run` prints each stage's time
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 1 run
 

@@ -1,4 +1,4 @@
-# DAgger on a small study (README, "DAgger rounds"): the study's settings with 2 training
+# DAgger on a small study (docs/dagger.md): the study's settings with 2 training
 # buildings (18 tasks each), 1 held-out building (30 tasks), the reachability expert only, and two
 # DAgger rounds in which the network always drives (beta 0) and the expert labels its states.
 # reachnav --config configs/dagger.yaml run

@@ -151,6 +151,9 @@ class TasksConfig:
     detour_max: float = _f(0.5, 0.0, 10.0)
     starts_per_goal: int = _f(1, 1, 1000, "training starts per goal: one TTR map serves them all")
     file: str = _f("", doc="JSON task list [{building, start: [x, y, phi], goal: [x, y]}] instead")
+    test_file: str = _f(
+        "", doc="JSON task list for the held-out buildings only (instead of file's or sampled ones)"
+    )
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,13 @@ class TrainConfig:
     val_fraction: float = _f(0.1, 0.0, 0.9)
     split_by: str = _f("episode", doc="episode | building")
     seed: int = _f(0, 0)
+    replicates: int = _f(
+        1,
+        1,
+        100,
+        "independent replicates of every network: replicate r generates its data with "
+        "generate.seed + r and trains with train.seed + r",
+    )
 
 
 @dataclass(frozen=True)
@@ -253,6 +263,11 @@ class EvaluateConfig:
     episode_s: float = _f(80.0, 1.0, 1e4)
     plot_tasks: int = _f(4, 0, 100)
     train_tasks: int = _f(0, 0, 100000, "also drive this many training tasks, reported apart")
+    models: dict = _f(
+        {},
+        doc="name -> model file (model.pt from train, or its TorchScript export) that the agent "
+        "policy-<name> drives",
+    )
 
 
 @dataclass(frozen=True)
@@ -310,8 +325,8 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
         raise ConfigError(f"{path}: config file not found")
     try:
         data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    except (yaml.YAMLError, ValueError) as err:  # ValueError: not UTF-8, an int too long
+        raise ConfigError(f"{path}: not valid YAML: {one_line(err)}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
     for item in overrides:
@@ -324,16 +339,17 @@ def load_config(path: str | Path | None = None, overrides: list[str] = ()) -> Co
 
 
 def _check_task_file(cfg: Config) -> None:
-    """Check the names in tasks.file at load time, before any stage writes (when it is readable)."""
-    if not cfg.tasks.file:
-        return
-    task_path = cfg.base_dir / cfg.tasks.file
-    try:
-        items = json.loads(task_path.read_text())
-    except (OSError, ValueError):
-        return  # missing or not JSON: read_task_file says so, naming the file
-    if isinstance(items, list):
-        task_file_names(items, str(task_path))
+    """Check the names in the task files at load time, before any stage writes (when readable)."""
+    for name in ("file", "test_file"):
+        if not getattr(cfg.tasks, name):
+            continue
+        task_path = cfg.base_dir / getattr(cfg.tasks, name)
+        try:
+            items = json.loads(task_path.read_text())
+        except (OSError, ValueError):
+            continue  # missing or not JSON: read_task_file says so, naming the file
+        if isinstance(items, list):
+            task_file_names(items, str(task_path))
 
 
 def _check_whole(cfg: Config, path: Path) -> None:
@@ -342,9 +358,10 @@ def _check_whole(cfg: Config, path: Path) -> None:
     for split in ("train", "test"):
         for i, entry in enumerate(getattr(cfg.buildings, split)):
             key = f"buildings.{split}[{i}]"
+            _check_entry(entry, f"{path}: {key}")
             name = building_entry_name(entry)
             if name is None:
-                continue  # malformed entries are reported by the building loader, by entry
+                continue  # an entry whose file is missing is reported by the building loader
             field_name = f"{key}.name" if isinstance(entry, dict) and entry.get("name") else key
             check_name(name, str(path), f"{field_name} (building name)")
             if name in seen:
@@ -363,25 +380,55 @@ def _check_whole(cfg: Config, path: Path) -> None:
         raise ConfigError(
             f"{path}: evaluate.agents: empty; name at least one agent, e.g. wayptnav-reachability"
         )
+    _check_models(cfg, path)
     experts = sorted(CHOICES["generate.experts"])
     for agent in agents:
         kind, _, expert = agent.partition("-") if isinstance(agent, str) else ("", "", "")
-        if kind not in AGENT_KINDS or expert not in experts:
+        if kind == "policy" and expert not in cfg.evaluate.models:
+            raise ConfigError(
+                f"{path}: evaluate.agents: {agent!r} names no model of evaluate.models "
+                f"(it has {sorted(cfg.evaluate.models) or 'none'})"
+            )
+        if kind != "policy" and (kind not in AGENT_KINDS or expert not in experts):
             raise ConfigError(
                 f"{path}: evaluate.agents: {agent!r} is not <kind>-<expert> with kind "
-                f"one of {list(AGENT_KINDS)} and expert one of {experts}"
+                f"one of {list(AGENT_KINDS)} and expert one of {experts}, or policy-<name> "
+                "of evaluate.models"
             )
     if len(set(agents)) != len(agents):
         dupe = next(a for a in agents if agents.count(a) > 1)
         raise ConfigError(f"{path}: evaluate.agents: {dupe!r} is listed twice")
     for hz in cfg.evaluate.sweep_hz:
-        if (
-            not isinstance(hz, (int, float))
-            or isinstance(hz, bool)
-            or not math.isfinite(hz)
-            or hz <= 0
-        ):
+        if not isinstance(hz, (int, float)) or isinstance(hz, bool) or not _finite(hz) or hz <= 0:
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
+
+
+def _check_models(cfg: Config, path: Path) -> None:
+    """evaluate.models maps names (they name agents and folders) to model file paths."""
+    for name, file in cfg.evaluate.models.items():
+        check_name(name, str(path), "evaluate.models (a model's name)")
+        if not isinstance(file, str) or not file:
+            raise ConfigError(f"{path}: evaluate.models.{name}: expected a model file's path")
+
+
+def _check_entry(entry, where: str) -> None:
+    """A building entry's shape (one source, known keys, a valid procedural spec); ConfigError
+    naming the file and key, before any stage runs."""
+    from pipelines.world.buildings import check_entry  # the world layer imports this module
+    from pipelines.world.occupancy import MapError
+
+    try:
+        check_entry(entry)
+    except MapError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def _finite(value: float) -> bool:
+    """math.isfinite, False for an integer beyond any float too (instead of OverflowError)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _apply_override(data: dict, item: str, path: Path) -> None:
@@ -395,7 +442,15 @@ def _apply_override(data: dict, item: str, path: Path) -> None:
         node = node.setdefault(part, {})
         if not isinstance(node, dict):
             raise ConfigError(f"--set {key}: {part} is not a section")
-    node[parts[-1]] = yaml.safe_load(raw)
+    try:
+        node[parts[-1]] = yaml.safe_load(raw)
+    except (yaml.YAMLError, ValueError) as err:
+        raise ConfigError(f"--set {key}: {raw!r} is not a YAML value ({one_line(err)})") from None
+
+
+def one_line(err: BaseException) -> str:
+    """An error's text on one line (YAML's span several, pointing at the column)."""
+    return " ".join(str(err).split())
 
 
 def _build(cls, data: Any, prefix: str, path: Path):
@@ -404,9 +459,10 @@ def _build(cls, data: Any, prefix: str, path: Path):
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: {where}: expected a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(set(data) - set(fields), key=str)
     if unknown:
-        raise ConfigError(f"{path}: unknown key {prefix}{unknown[0]} (known: {', '.join(fields)})")
+        shown = unknown[0] if str(unknown[0]).isprintable() else repr(unknown[0])
+        raise ConfigError(f"{path}: unknown key {prefix}{shown} (known: {', '.join(fields)})")
     hints = typing.get_type_hints(cls)
     values = {
         name: _value(fields[name], hints[name], data[name], f"{prefix}{name}", path)
@@ -430,10 +486,14 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
         bool: isinstance(raw, bool),
         str: isinstance(raw, str),
         list: isinstance(raw, list),
+        dict: isinstance(raw, dict),
     }.get(origin, True)
     if not ok:
         raise ConfigError(f"{path}: {key}: expected {origin.__name__}, got {raw!r}")
-    value = float(raw) if origin is float else raw
+    try:
+        value = float(raw) if origin is float else raw
+    except OverflowError:  # an integer beyond any float
+        value = math.inf
     if origin is float and not math.isfinite(value):
         raise ConfigError(f"{path}: {key}: {value!r} is not a finite number")
     lo, hi = f.metadata.get("lo"), f.metadata.get("hi")
@@ -441,7 +501,7 @@ def _value(f: dataclasses.Field, hint, raw, key: str, path: Path):
         raise ConfigError(f"{path}: {key}: {value!r} is out of range [{lo}, {hi}]")
     choices = CHOICES.get(key)
     items = value if isinstance(value, list) else [value]
-    bad = [v for v in items if choices and v not in choices]
+    bad = [v for v in items if choices and not (isinstance(v, str) and v in choices)]
     if bad:
         raise ConfigError(f"{path}: {key}: {bad[0]!r} is not one of {sorted(choices)}")
     return value

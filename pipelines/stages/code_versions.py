@@ -64,11 +64,11 @@ STAGE_CODE = {
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
 REVIEWED = {
-    "compute-values": (11, "7e8d628366e8"),
-    "generate": (6, "77528e20d664"),
-    "train": (1, "5bb0f4718065"),
-    "evaluate": (8, "78db8bfae7c8"),
-    "dagger": (1, "ab2e13c5f728"),
+    "compute-values": (12, "bba9e2309dc7"),
+    "generate": (6, "33978be6505f"),
+    "train": (1, "e4b6e767e67a"),
+    "evaluate": (9, "fd4aa8b6406b"),
+    "dagger": (1, "79f7d80ccbba"),
 }
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from pipelines.config import Config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, DaggerRound, Plan
+from pipelines.stages.plan import EXPERT_VARIANT, DaggerRound, Plan, replicate_name
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import MODEL_FILE, Artifact, file_digest, write_json_atomic
 
@@ -30,12 +30,14 @@ REASONS = ("", "outside_window", "collision")  # codes of labels.npz's `reason`
 
 
 def run(session, force: bool = False):
-    """Every configured round of every model, in order; yields closing lines."""
+    """Every configured round of every model of every replicate, in order; yields closing
+    lines. A replicate's rounds run under its config (its generate, train and dagger seeds)."""
     plan = common.plan_for(session)
-    for (head, expert), rounds in plan.dagger.items():
+    for (head, expert, r), rounds in plan.dagger.items():
+        replicate = common.replicate_session(session, r)
         for rnd in rounds:
-            yield relabel(session, plan, head, expert, rnd, force)
-            yield retrain(session, plan, head, expert, rnd, force)
+            yield relabel(replicate, plan, (head, expert, r), rnd, force)
+            yield retrain(replicate, plan, (head, expert, r), rnd, force)
 
 
 def beta_of(cfg: Config, round: int) -> float:
@@ -43,10 +45,19 @@ def beta_of(cfg: Config, round: int) -> float:
     return cfg.dagger.beta * cfg.dagger.beta_decay ** (round - 1)
 
 
-def relabel(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force: bool) -> str:
-    """Drive the previous model on the training tasks, label its states, write the shards."""
+def _label(model: tuple[str, str, int], rnd: DaggerRound, what: str) -> str:
+    """A round's name in progress and closing lines: `dagger [<head>-<expert>[-r<k>] round <n>
+    data]`."""
+    head, expert, r = model
+    return f"dagger [{replicate_name(f'{head}-{expert}', r)} round {rnd.round} {what}]"
+
+
+def relabel(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, force) -> str:
+    """Drive the previous model on the training tasks, label its states, write the shards; the
+    expert plans on the training buildings' value maps (`plan.values`)."""
     cfg: Config = session.config
-    label = f"dagger [{head}-{expert} r{rnd.round} data]"
+    head, expert, _ = model
+    label = _label(model, rnd, "data")
     values = plan.values[EXPERT_VARIANT[expert]]
     inputs = {"policy": rnd.previous, "values": values, "tasks": plan.values["dstb"]}
     skip = common.finished(label, rnd.data, force, inputs)
@@ -91,9 +102,7 @@ def _fmt(p: dict) -> str:
 
 def relabel_units(cfg, head, expert, rnd: DaggerRound, tasks, values: Artifact) -> list[Unit]:
     """The training tasks in shards of generate.episodes_per_shard; plain-data arguments."""
-    entries = {
-        b.name: e for (_, b), (_, e) in zip(common.buildings_of(cfg), common.building_entries(cfg))
-    }
+    entries = common.entries_by_name(cfg)
     per = cfg.generate.episodes_per_shard
     return [
         Unit(
@@ -263,18 +272,20 @@ def _all_shards(datasets: list[tuple[Artifact, dict]]) -> tuple[list[dict], list
     return [e for _, e in entries], [str(art.path / e["path"]) for art, e in entries]
 
 
-def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force: bool) -> str:
+def retrain(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, force) -> str:
     """Train on the generate shards and every round's so far, warm-started from the last model."""
     from pipelines.learning.training import train
 
     cfg: Config = session.config
-    label = f"dagger [{head}-{expert} r{rnd.round} model]"
-    data = plan.generate[expert]
-    rounds = plan.dagger[(head, expert)][: rnd.round]
+    head, expert, replicate = model
+    label = _label(model, rnd, "model")
+    data = plan.generate[(expert, replicate)]
+    rounds = plan.dagger[model][: rnd.round]
     inputs = {"generate": data, **{f"data-{r.round}": r.data for r in rounds}, "init": rnd.previous}
     skip = common.finished(label, rnd.model, force, inputs)
     if skip:
         return skip
+    redone = rnd.model.damage  # a damaged manifest of a model: said in the closing line
     base = common.require_intact(data, f"the {expert} dataset", "reachnav generate")
     entries, shards = _all_shards([(data, base)] + [(r.data, _intact(r)) for r in rounds])
     split = common.train_split(cfg, entries, shards)
@@ -294,6 +305,7 @@ def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force
             {
                 "head": head,
                 "expert": expert,
+                "replicate": replicate,
                 "round": rnd.round,
                 "warm_start": rnd.previous.key,
                 "model": MODEL_FILE,
@@ -304,8 +316,9 @@ def retrain(session, plan: Plan, head: str, expert: str, rnd: DaggerRound, force
             cfg.to_dict(),
             inputs,
         )
+    why = f", redone after a {redone.split(': ', 1)[-1]}" if redone else ""
     return (
         f"{label} {rnd.model.key}: {summary['steps']} steps on {summary['train_samples']} samples "
         f"(warm start from {rnd.previous.key}), val loss {summary['final_val_loss']:.4f}, "
-        f"{time.perf_counter() - start:.1f} s: {rnd.model.path}"
+        f"{time.perf_counter() - start:.1f} s{why}: {rnd.model.path}"
     )

@@ -9,12 +9,15 @@ from pathlib import Path
 from pipelines.config import Config, ConfigError
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
+from pipelines.stages.compute_values import compute_variant
 from pipelines.stages.plan import (
     EXPERT_VARIANT,
+    POLICY,
+    ROUND_MARK,
     Plan,
     evaluate_upstream,
-    final_models,
-    round_upstream,
+    replicate_name,
+    round_name,
 )
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import METRICS, MODEL_FILE, Artifact, StoreError, write_json_atomic
@@ -23,6 +26,7 @@ EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
 CHUNK = 3  # tasks per unit: an agent whose episodes are slow still spreads over the workers
+NETWORKS = ("wayptnav", "e2e")  # agent kinds that drive a trained model of every replicate
 
 
 def run(session, force: bool = False, replot: bool = False):
@@ -32,6 +36,9 @@ def run(session, force: bool = False, replot: bool = False):
     if replot:
         yield redraw(session.config, art)
         return
+    for variant, values in plan.test_values.items():
+        if not values.done:  # held-out buildings new to this workspace: their value maps first
+            yield compute_variant(session, session.config, variant, "test", values, False)
     skip = common.finished("evaluate", art, force, _upstream(session.config, plan))
     if skip:
         yield f"{skip}\nreport: {art.path / REPORT}"
@@ -54,14 +61,12 @@ def frequencies(cfg: Config) -> list[float]:
 def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
     """Run the units (agent x frequency), then metrics, pictures and the report."""
     cfg: Config = session.config
-    all_tasks = common.require(plan.values["dstb"], "the test tasks", "reachnav compute-values")[
-        "tasks"
-    ]
-    tasks = [t for t in all_tasks if t["split"] == "test"]  # the unreachable ones too
-    if not tasks:
+    held_out = plan.test_values["dstb"]
+    tasks = common.require(held_out, "the test tasks", "reachnav compute-values")["tasks"]
+    if not tasks:  # the unreachable ones count too
         raise ConfigError(f"{cfg.source}: buildings.test: no test tasks to evaluate on")
     _check_inputs(cfg, plan)
-    units = _all_units(cfg, plan, tasks, training_sample(all_tasks, cfg.evaluate.train_tasks))
+    units = _all_units(cfg, plan, tasks, _training_sample(cfg, plan))
     start = time.perf_counter()
     with art.lock():
         report = run_units(
@@ -101,18 +106,35 @@ def _check_inputs(cfg: Config, plan: Plan) -> None:
             checked.add(upstream.key)
 
 
+def drivers(cfg: Config) -> list[tuple[str, int]]:
+    """(agent, replicate) of every driver: each network agent once per replicate."""
+    out = []
+    for agent in cfg.evaluate.agents:
+        kind = agent.partition("-")[0]
+        out += [(agent, r) for r in range(cfg.train.replicates if kind in NETWORKS else 1)]
+    return out
+
+
+def driver_label(cfg: Config, agent: str, replicate: int) -> str:
+    """A driver's name in the metrics: the agent's, with `-r<k>` when its arm is replicated."""
+    label = agent_label(agent)
+    replicated = agent.partition("-")[0] in NETWORKS and cfg.train.replicates > 1
+    return f"{label}-r{replicate}" if replicated else label
+
+
 def _all_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
-    """Every agent on the test tasks at each frequency, then on the training sample at the first."""
+    """Every driver on the test tasks at each frequency, then on the training sample at the
+    first."""
     units = [
         unit
         for hz in frequencies(cfg)
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, hz, tasks, "")
+        for agent, r in drivers(cfg)
+        for unit in _units(cfg, plan, (agent, r), hz, tasks, "")
     ]
     units += [
         unit
-        for agent in cfg.evaluate.agents
-        for unit in _units(cfg, plan, agent, cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
+        for agent, r in drivers(cfg)
+        for unit in _units(cfg, plan, (agent, r), cfg.evaluate.replan_hz, train, TRAIN_SUFFIX)
     ]
     return units + _round_units(cfg, plan, tasks, train)
 
@@ -131,7 +153,24 @@ def _outcome_lines(doc: dict) -> list[str]:
                 f" ({agg['n_success']}/{agg['n_episodes']})  collision "
                 f"{agg['collision_pct']:5.1f} %  timeout {agg['timeout_pct']:5.1f} %"
             )
+        for arm, est in d.get("replicates", {}).get("arms", {}).items():
+            lo, hi = est["interval_pct"]
+            lines.append(
+                f"  {arm:34s} success {est['success_pct']:5.1f} % [{lo:4.1f}, {hi:5.1f}]"
+                f" over {est['replicates']} replicates x {est['n_tasks']} tasks"
+            )
     return lines
+
+
+def _training_sample(cfg: Config, plan: Plan) -> list[dict]:
+    """The training tasks driven beside the held-out ones (evaluate.train_tasks of them)."""
+    if not cfg.evaluate.train_tasks:
+        return []
+    how = "reachnav compute-values"
+    return training_sample(
+        common.require(plan.values["dstb"], "the training tasks", how)["tasks"],
+        cfg.evaluate.train_tasks,
+    )
 
 
 def training_sample(tasks: list[dict], n: int) -> list[dict]:
@@ -147,19 +186,17 @@ def training_sample(tasks: list[dict], n: int) -> list[dict]:
 
 def _upstream(cfg: Config, plan: Plan) -> dict:
     """The artifacts evaluation reads."""
-    models = final_models(plan.train, plan.dagger)
-    return {
-        **evaluate_upstream(cfg, plan.values, models),
-        **round_upstream(cfg, plan.train, plan.dagger),
-    }
+    return evaluate_upstream(cfg, plan)
 
 
-def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], suffix: str):
-    """One agent's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
+def _units(cfg: Config, plan: Plan, driver, hz: float, tasks: list[dict], suffix: str):
+    """One driver's units at one frequency, CHUNK tasks each, so that every worker keeps busy."""
+    name = _driver_name(*driver)
+    split = "train" if suffix else "test"
     return [
         Unit(
-            f"{agent}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
-            _unit_args(cfg, plan, agent, hz, tasks[i : i + CHUNK]),
+            f"{name}@{hz:g}Hz-{i // CHUNK:03d}{suffix}",
+            _unit_args(cfg, plan, driver, hz, tasks[i : i + CHUNK], split),
         )
         for i in range(0, len(tasks), CHUNK)
     ]
@@ -167,43 +204,46 @@ def _units(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict], su
 
 def _inputs(cfg: Config, plan: Plan) -> dict:
     """What the agents read, by description: the value maps of each expert, each network."""
-    out = {"the test tasks": plan.values["dstb"]}
-    for agent in cfg.evaluate.agents:
+    out = {"the test tasks": plan.test_values["dstb"]}
+    for agent, r in drivers(cfg):
         kind, _, expert = agent.partition("-")
         if kind == "expert":
-            out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
-        elif (kind, expert) in plan.train:
-            out[f"the model {agent}"] = plan.model(kind, expert)
-    for name, model in round_upstream(cfg, plan.train, plan.dagger).items():
-        out[f"the model {name.removeprefix('model:')}"] = model
+            out[f"the held-out value maps of {agent}"] = plan.test_values[EXPERT_VARIANT[expert]]
+            if cfg.evaluate.train_tasks:
+                out[f"the value maps of {agent}"] = plan.values[EXPERT_VARIANT[expert]]
+        elif (kind, expert, r) in plan.train:
+            out[f"the model {replicate_name(agent, r)}"] = plan.model(kind, expert, r)
+    for agent, r in _round_drivers(cfg, plan):
+        out[f"the model {_driver_name(agent, r)}"] = _round_model(plan, agent, r)
     return out
 
 
-def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]) -> dict:
-    """Plain-data arguments of one (agent, frequency) unit; checks the upstream artifacts exist."""
+def _unit_args(cfg: Config, plan: Plan, driver, hz: float, tasks: list[dict], split: str) -> dict:
+    """Plain-data arguments of one (driver, frequency) unit; checks the upstream artifacts exist."""
+    agent, r = driver
     kind, _, expert = agent.partition("-")
-    expert, _, after = expert.partition(ROUND_MARK)
+    base, mark, after = agent.partition(ROUND_MARK)
     args = {
         "agent": agent,
+        "label": driver_label(cfg, base, r) + mark + after,
         "hz": hz,
         "tasks": tasks,
         "config": cfg.to_dict(),
-        "entries": {
-            b.name: e
-            for (_, b), (_, e) in zip(common.buildings_of(cfg), common.building_entries(cfg))
-        },
+        "entries": common.entries_by_name(cfg),
         "base_dir": str(cfg.base_dir),
         "model": None,
         "values_dir": None,
     }
     if kind == "expert":
-        values = plan.values[EXPERT_VARIANT[expert]]
+        values = (plan.test_values if split == "test" else plan.values)[EXPERT_VARIANT[expert]]
         common.require(values, f"the value maps of {agent}", "reachnav compute-values")
         args["values_dir"] = str(values.path)
-    elif kind in ("wayptnav", "e2e"):
-        model = plan.model(kind, expert, int(after) if after else None)
-        common.require(model, f"the model {agent}", f"reachnav {model.stage}")
+    elif kind in NETWORKS:
+        model = _round_model(plan, agent, r)
+        common.require(model, f"the model {_driver_name(agent, r)}", f"reachnav {model.stage}")
         args["model"] = str(model.path / MODEL_FILE)
+    elif kind == POLICY:
+        args["model"] = str(Path(cfg.base_dir) / cfg.evaluate.models[expert])
     else:
         raise ConfigError(
             f"{cfg.source}: evaluate.agents: {agent!r} is not wayptnav-<expert>, "
@@ -213,7 +253,7 @@ def _unit_args(cfg: Config, plan: Plan, agent: str, hz: float, tasks: list[dict]
 
 
 def evaluate_unit(
-    out: Path, agent, hz, tasks, config, entries, base_dir, model, values_dir
+    out: Path, agent, label, hz, tasks, config, entries, base_dir, model, values_dir
 ) -> dict:
     """Every test task driven by one agent at one replan frequency; episodes into episodes.json."""
     cfg = Config.from_dict(config)
@@ -228,6 +268,7 @@ def evaluate_unit(
     (out / EPISODES_FILE).write_text(json.dumps(episodes))
     return {
         "agent": agent,
+        "label": label,
         "hz": hz,
         "episodes": len(episodes),
         "success": sum(e["outcome"] == "success" for e in episodes),
@@ -256,7 +297,7 @@ def make_agent(cfg: Config, agent: str, building, task: dict, model_path, values
     kind, _, expert = agent.partition("-")
     if kind == "expert":
         return common.make_expert(cfg, expert, building, task, Path(values_dir))
-    return common.network_agent(cfg, kind, building, model_path, steps)
+    return common.network_agent(cfg, None if kind == POLICY else kind, building, model_path, steps)
 
 
 def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -> dict:
@@ -270,7 +311,7 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
             continue  # an earlier DAgger round's model: the learning curve only
         eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
         where = on_train if u.name.endswith(TRAIN_SUFFIX) else by_hz.setdefault(u.kwargs["hz"], {})
-        where.setdefault(agent_label(u.kwargs["agent"]), []).extend(eps)
+        where.setdefault(u.kwargs["label"], []).extend(eps)
     table = by_hz[cfg.evaluate.replan_hz]
     sweep = by_hz if len(by_hz) > 1 else None
     meta = {
@@ -280,6 +321,7 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
         "unreachable_by_value_maps": [t["task_id"] for t in tasks if not t.get("reachable", True)],
     }
     doc = metrics_document(table, _difficulty(table), sweep, meta=meta)
+    _add_replicates(cfg, doc, table)
     if on_train:
         doc["training_tasks"] = metrics_document(
             on_train,
@@ -291,42 +333,61 @@ def _metrics(cfg: Config, art: Artifact, units: list[Unit], tasks: list[dict]) -
                 "difficulty_from": _difficulty_reference(on_train),
             },
         )
+        _add_replicates(cfg, doc["training_tasks"], on_train)
     curve = _learning_curve(art, units, table, on_train)
     if curve:
         doc["dagger_curve"] = curve
     return doc
 
 
-# --- DAgger: each network's model after every round on the same tasks (the learning curve)
-ROUND_MARK = "@r"  # '<agent>@r<k>': the agent's model after round k (0: train's)
+# --- DAgger: each network's model of every replicate after every round on the same tasks
+def _driver_name(agent: str, replicate: int) -> str:
+    """A driver's name in unit names: `<agent>[-r<k>]`, then `@r<round>` for an earlier round."""
+    base, mark, after = agent.partition(ROUND_MARK)
+    return round_name(base, replicate, int(after)) if mark else replicate_name(base, replicate)
+
+
+def _round_drivers(cfg: Config, plan: Plan) -> list[tuple[str, int]]:
+    """('<agent>@r<k>', replicate) for the model of each round before the last (0: train's)."""
+    out = []
+    for agent, r in drivers(cfg):
+        kind, _, expert = agent.partition("-")
+        rounds = plan.dagger.get((kind, expert, r), []) if kind in NETWORKS else []
+        out += [(f"{agent}{ROUND_MARK}{rnd.round - 1}", r) for rnd in rounds]
+    return out
+
+
+def _round_model(plan: Plan, agent: str, replicate: int) -> Artifact:
+    """The model a network driver drives: after its round when named, else after the last."""
+    kind, _, rest = agent.partition("-")
+    expert, _, after = rest.partition(ROUND_MARK)
+    return plan.model(kind, expert, replicate, int(after) if after else None)
 
 
 def _round_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
     """The models of the rounds before the last on the test tasks and the training sample."""
     hz = cfg.evaluate.replan_hz
-    agents = [k.removeprefix("model:") for k in round_upstream(cfg, plan.train, plan.dagger)]
     return [
         unit
         for suffix, chosen in (("", tasks), (TRAIN_SUFFIX, train))
-        for agent in agents
-        for unit in _units(cfg, plan, agent, hz, chosen, suffix)
+        for driver in _round_drivers(cfg, plan)
+        for unit in _units(cfg, plan, driver, hz, chosen, suffix)
     ]
 
 
 def _learning_curve(art: Artifact, units: list[Unit], table: dict, on_train: dict) -> dict:
-    """Per network with rounds: success [interval] on held-out ('test') and training tasks after
-    every round, round 0 on; the last round is the network's own row of the table."""
+    """Per driver with rounds (each replicate apart): success [interval] on held-out ('test') and
+    training tasks after every round, round 0 on; the last round is the driver's own row."""
     from pipelines.evaluation.metrics import learning_curve
 
     rounds: dict = {}
     for u in units:
-        base, mark, after = u.kwargs["agent"].partition(ROUND_MARK)
+        label, mark, after = u.kwargs["label"].partition(ROUND_MARK)
         if mark:
             split = "train" if u.name.endswith(TRAIN_SUFFIX) else "test"
             eps = json.loads((art.unit_path(u.name) / EPISODES_FILE).read_text())
-            rounds.setdefault(agent_label(base), {}).setdefault(int(after), {}).setdefault(
-                split, []
-            ).extend(eps)
+            by_round = rounds.setdefault(label, {}).setdefault(int(after), {})
+            by_round.setdefault(split, []).extend(eps)
     curve = {}
     for label, by_round in rounds.items():
         last = {"test": table[label], **({"train": on_train[label]} if label in on_train else {})}
@@ -335,6 +396,27 @@ def _learning_curve(art: Artifact, units: list[Unit], table: dict, on_train: dic
 
 
 # --- end DAgger
+
+
+def _add_replicates(cfg: Config, doc: dict, table: dict) -> None:
+    """doc["replicates"]: each replicated arm's success and the paired effects against the
+    first, with intervals over tasks and training seeds (pipelines.evaluation.replicates)."""
+    from pipelines.evaluation.replicates import replicate_metrics
+
+    arms = [a for a in cfg.evaluate.agents if a.partition("-")[0] in NETWORKS]
+    if cfg.train.replicates < 2 or not arms:
+        return
+    outcomes = {
+        agent_label(a): {
+            f"r{r}": {
+                e["task"]["task_id"]: e["outcome"] == "success"
+                for e in table[driver_label(cfg, a, r)]
+            }
+            for r in range(cfg.train.replicates)
+        }
+        for a in arms
+    }
+    doc["replicates"] = replicate_metrics(outcomes, doc["difficulty"], agent_label(arms[0]))
 
 
 def _difficulty_reference(table: dict) -> str | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 from pipelines.config import Config
@@ -23,9 +24,11 @@ from pipelines.store import Artifact, Store
 # split by half-open quarter turns (values move by about the tolerance), and no push along an
 # axis where the value falls both ways (up to 0.07 s lower at ridges); compute-values 11: cells
 # found by multiplying by 1 / spacing, not dividing (the same where the spacing is a power of
-# two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node);
+# two; at 0.1 m wall checks may flip, values move by 2e-4 s mean, up to 0.64 s at one node).
+# compute-values 12, evaluate 9: the training buildings' value maps apart from the held-out
+# buildings' (test tasks sampled per held-out building, with seeds of their own), replicates;
 # dagger 1: DAgger rounds (generate, train and evaluate give the same output without rounds).
-VERSIONS = {"compute-values": 11, "generate": 6, "train": 1, "evaluate": 8, "dagger": 1}
+VERSIONS = {"compute-values": 12, "generate": 6, "train": 1, "evaluate": 9, "dagger": 1}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
@@ -34,34 +37,69 @@ EVALUATE_USES_OF_GENERATE = ("alpha", "horizon_s", "goal_radius")
 # Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
 EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
 
+# The task settings a split's tasks do not depend on (the task files enter through fingerprints).
+NOT_READ_BY = {
+    "train": ("test_per_building", "file", "test_file"),
+    "test": ("train_per_building", "starts_per_goal", "file", "test_file"),
+}
+
+POLICY = "policy"  # agents `policy-<name>` drive the model file `evaluate.models[name]`
+
 
 @dataclass(frozen=True)
 class Plan:
-    """Every artifact of a run, keyed by what distinguishes it."""
+    """Every artifact of a run, keyed by what distinguishes it.
+
+    `values` are the training buildings' value maps, `test_values` the held-out buildings' (by
+    variant); `generate` is keyed by (expert, replicate), `train` and the DAgger rounds of
+    `dagger` by (head, expert, replicate).
+    """
 
     values: dict[str, Artifact]
-    generate: dict[str, Artifact]
-    train: dict[tuple[str, str], Artifact]
+    test_values: dict[str, Artifact]
+    generate: dict[tuple[str, int], Artifact]
+    train: dict[tuple[str, str, int], Artifact]
     evaluate: Artifact
-    dagger: dict[tuple[str, str], list[DaggerRound]] = field(default_factory=dict)
+    dagger: dict[tuple[str, str, int], list[DaggerRound]] = field(default_factory=dict)
 
     def rows(self) -> list[tuple[str, str, Artifact]]:
         """(stage, variant, artifact) for every artifact, in pipeline order."""
         out = [("compute-values", v, a) for v, a in self.values.items()]
-        out += [("generate", e, a) for e, a in self.generate.items()]
-        out += [("train", f"{h}-{e}", a) for (h, e), a in self.train.items()]
-        for (h, e), rounds in self.dagger.items():
-            for r in rounds:
-                out += [("dagger", f"{h}-{e} r{r.round} data", r.data)]
-                out += [("dagger", f"{h}-{e} r{r.round} model", r.model)]
+        out += [("compute-values", f"test:{v}", a) for v, a in self.test_values.items()]
+        out += [("generate", replicate_name(e, r), a) for (e, r), a in self.generate.items()]
+        out += [("train", replicate_name(f"{h}-{e}", r), a) for (h, e, r), a in self.train.items()]
+        for (h, e, r), rounds in self.dagger.items():
+            for rnd in rounds:
+                name = f"{replicate_name(f'{h}-{e}', r)} round {rnd.round}"
+                out += [
+                    ("dagger", f"{name} data", rnd.data),
+                    ("dagger", f"{name} model", rnd.model),
+                ]
         return out + [("evaluate", "", self.evaluate)]
 
-    def model(self, head: str, expert: str, round: int | None = None) -> Artifact:
-        """The model of a (head, expert) after a DAgger round (None: the last; 0: train's)."""
-        rounds = self.dagger.get((head, expert), [])
+    def model(self, head: str, expert: str, replicate: int = 0, round: int | None = None):
+        """The model of a (head, expert, replicate) after a DAgger round (None: the last; 0:
+        train's)."""
+        rounds = self.dagger.get((head, expert, replicate), [])
         if round == 0 or not rounds:
-            return self.train[(head, expert)]
+            return self.train[(head, expert, replicate)]
         return rounds[-1 if round is None else round - 1].model
+
+
+def replicate_name(name: str, replicate: int) -> str:
+    """An arm's name for one replicate: the name itself for replicate 0, else `name-r<k>`."""
+    return name if replicate == 0 else f"{name}-r{replicate}"
+
+
+def replicate_config(cfg: Config, replicate: int) -> Config:
+    """The config of one replicate: generate.seed, train.seed and dagger.seed moved on by its
+    number."""
+    return dataclasses.replace(
+        cfg,
+        generate=dataclasses.replace(cfg.generate, seed=cfg.generate.seed + replicate),
+        train=dataclasses.replace(cfg.train, seed=cfg.train.seed + replicate),
+        dagger=dataclasses.replace(cfg.dagger, seed=cfg.dagger.seed + replicate),
+    )
 
 
 # --- DAgger (pipelines/stages/dagger.py): rounds after train, each keyed by the model before it
@@ -76,18 +114,29 @@ class DaggerRound:
 
 
 def dagger_rounds(cfg: Config, store: Store, values: dict, generate: dict, train: dict) -> dict:
-    """The rounds of every (head, expert) model with a head in dagger.heads."""
-    knobs = cfg.section("dagger")
-    knobs.pop("rounds"), knobs.pop("heads")
-    gen_cfg = cfg.section("generate")
-    gen_cfg.pop("experts")
-    drive = {"generate": gen_cfg, "camera": cfg.section("camera"), "hz": cfg.evaluate.replan_hz}
+    """The rounds of every (head, expert, replicate) model with a head in dagger.heads: each
+    replicate's own, from its own model and dataset, relabelled on the training value maps."""
     out = {}
-    for (head, expert), previous in train.items():
-        if head not in cfg.dagger.heads or not cfg.dagger.rounds:
+    if not cfg.dagger.rounds:
+        return out
+    for (head, expert, rep), previous in train.items():
+        if head not in cfg.dagger.heads:
             continue
+        rcfg = replicate_config(cfg, rep)
+        knobs = rcfg.section("dagger")
+        knobs.pop("rounds"), knobs.pop("heads")
+        gen_cfg = rcfg.section("generate")
+        gen_cfg.pop("experts")
+        train_cfg = rcfg.section("train")
+        for name in ("heads", "replicates"):
+            train_cfg.pop(name)
+        drive = {
+            "generate": gen_cfg,
+            "camera": rcfg.section("camera"),
+            "hz": cfg.evaluate.replan_hz,
+        }
         maps = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
-        upstream, rounds = {"generate": generate[expert].key}, []
+        upstream, rounds = {"generate": generate[(expert, rep)].key}, []
         for r in range(1, cfg.dagger.rounds + 1):
             semantic = {**knobs, "round": r, "head": head, "expert": expert}
             data = store.artifact(
@@ -97,29 +146,42 @@ def dagger_rounds(cfg: Config, store: Store, values: dict, generate: dict, train
                 VERSIONS["dagger"],
             )
             upstream = {**upstream, f"data-{r}": data.key}
-            train_semantic = {**semantic, "train": cfg.section("train"), "kind": "model"}
             model = store.artifact(
-                "dagger", train_semantic, {**upstream, "init": previous.key}, VERSIONS["dagger"]
+                "dagger",
+                {**semantic, "train": train_cfg, "kind": "model"},
+                {**upstream, "init": previous.key},
+                VERSIONS["dagger"],
             )
             rounds.append(DaggerRound(r, previous, data, model))
             previous = model
-        out[(head, expert)] = rounds
+        out[(head, expert, rep)] = rounds
     return out
 
 
-def round_upstream(cfg: Config, train: dict, dagger: dict) -> dict:
-    """What evaluation reads for the learning curve: each evaluated network's model after every
-    round before its last ('model:<agent>@r<k>'; round 0 is train's)."""
+ROUND_MARK = "@r"  # '<agent>@r<k>': the agent's model after round k (0: train's)
+
+
+def round_name(agent: str, replicate: int, round: int) -> str:
+    """A network agent's model of one replicate after a DAgger round: `<agent>[-r<k>]@r<round>`."""
+    return f"{replicate_name(agent, replicate)}{ROUND_MARK}{round}"
+
+
+def round_upstream(cfg: Config, plan: Plan) -> dict:
+    """What evaluation reads for the learning curve: each evaluated network's model of every
+    replicate after every round before its last ('model:<agent>[-r<k>]@r<round>'; round 0 is
+    train's)."""
     out = {}
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
-        for r, rnd in enumerate(dagger.get((head, expert), [])):
-            out[f"model:{agent}@r{r}"] = rnd.previous
+        for rep in range(cfg.train.replicates):
+            for rnd in plan.dagger.get((head, expert, rep), []):
+                out[f"model:{round_name(agent, rep, rnd.round - 1)}"] = rnd.previous
     return out
 
 
 def final_models(train: dict, dagger: dict) -> dict:
-    """The model evaluation drives for each (head, expert): its last DAgger round's, or train's."""
+    """The model evaluation drives for each (head, expert, replicate): its last DAgger round's,
+    or train's."""
     return {k: (dagger[k][-1].model if dagger.get(k) else a) for k, a in train.items()}
 
 
@@ -145,70 +207,106 @@ def trained_models(cfg: Config) -> list[tuple[str, str]]:
     return out
 
 
-def evaluate_upstream(cfg: Config, values: dict, train: dict) -> dict:
-    """What evaluation reads: the models its network agents drive, the test tasks' value maps and
-    those of its experts (an evaluation of the experts alone needs no model)."""
+def test_variants(cfg: Config) -> list[str]:
+    """The value-map variants of the held-out buildings: 'dstb' (its expert bins the tasks by
+    difficulty) and those of the evaluated experts."""
+    return sorted({"dstb"} | {EXPERT_VARIANT[e] for e in evaluated_experts(cfg)})
+
+
+def evaluate_upstream(cfg: Config, plan: Plan) -> dict:
+    """What evaluation reads: every replicate of the models its network agents drive (after the
+    last DAgger round), each earlier round's for the learning curve, the held-out buildings'
+    value maps, and the training ones when it drives training tasks."""
     out = {}
+    models = final_models(plan.train, plan.dagger)
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
         if head in ("wayptnav", "e2e"):
-            out[f"model:{head}-{expert}"] = train[(head, expert)]
-    variants = {"dstb"} | {EXPERT_VARIANT[e] for e in evaluated_experts(cfg)}
-    out.update({f"values:{v}": values[v] for v in sorted(variants)})
+            for r in range(cfg.train.replicates):
+                out[f"model:{replicate_name(agent, r)}"] = models[(head, expert, r)]
+    out.update(round_upstream(cfg, plan))
+    out.update({f"test-values:{v}": plan.test_values[v] for v in test_variants(cfg)})
+    if cfg.evaluate.train_tasks:
+        out.update({f"values:{v}": plan.values[v] for v in test_variants(cfg)})
     return out
 
 
-def values_semantic(cfg: Config, variant: str, buildings: dict) -> dict:
-    """What the value maps depend on."""
+def split_prints(fingerprints: dict, split: str) -> dict:
+    """The content hashes one split's value maps read: its buildings and its task file."""
+    files = {"train": ["tasks.file:train"], "test": ["tasks.test_file", "tasks.file:test"]}
+    prints = {k: v for k, v in fingerprints.items() if k.startswith(f"{split}:")}
+    task_file = next((k for k in files[split] if k in fingerprints), None)
+    if task_file:
+        prints["tasks"] = fingerprints[task_file]
+    return prints
+
+
+def values_semantic(cfg: Config, variant: str, split: str, fingerprints: dict) -> dict:
+    """What one split's value maps depend on."""
     robot = cfg.section("robot")
     if variant == "nodstb":
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
+    tasks = {k: v for k, v in cfg.section("tasks").items() if k not in NOT_READ_BY[split]}
     return {
+        "split": split,
         "robot": robot,
-        "buildings": buildings,
+        "buildings": split_prints(fingerprints, split),
         "resolution": cfg.buildings.resolution,
-        "tasks": cfg.section("tasks"),
+        "tasks": tasks,
         "values": cfg.section("values"),
-        "test_tasks": solves_test_tasks(cfg, variant),
     }
-
-
-def solves_test_tasks(cfg: Config, variant: str) -> bool:
-    """Whether a value-map variant solves the test tasks' TTR: 'dstb' always (its expert bins
-    them by difficulty), another only when an expert planning with it is evaluated."""
-    return variant == "dstb" or any(EXPERT_VARIANT[e] == variant for e in evaluated_experts(cfg))
 
 
 def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
-    """All artifact keys for a config; `fingerprints` are the building entries' content hashes."""
+    """All artifact keys for a config; `fingerprints` are the building entries', task files' and
+    policy files' content hashes (pipelines.stages.common.fingerprints)."""
     experts = list(dict.fromkeys(cfg.generate.experts + [e for _, e in trained_models(cfg)]))
     variants = sorted({EXPERT_VARIANT[e] for e in experts + evaluated_experts(cfg)} | {"dstb"})
-    values = {
-        v: store.artifact(
-            "compute-values", values_semantic(cfg, v, fingerprints), {}, VERSIONS["compute-values"]
-        )
-        for v in variants
-    }
-    gen_cfg = cfg.section("generate")
-    gen_cfg.pop("experts")
-    generate = {}
-    for expert in experts:
-        upstream = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
-        semantic = {**gen_cfg, "expert": expert, "camera": cfg.section("camera")}
-        generate[expert] = store.artifact("generate", semantic, upstream, VERSIONS["generate"])
-    train_cfg = cfg.section("train")
-    train_cfg.pop("heads")
-    train = {}
-    for head, expert in trained_models(cfg):
-        semantic = {**train_cfg, "head": head}
-        train[(head, expert)] = store.artifact(
-            "train", semantic, {"generate": generate[expert].key}, VERSIONS["train"]
-        )
+
+    def values_of(split: str, names) -> dict[str, Artifact]:
+        return {
+            v: store.artifact(
+                "compute-values",
+                values_semantic(cfg, v, split, fingerprints),
+                {},
+                VERSIONS["compute-values"],
+            )
+            for v in names
+        }
+
+    values, test_values = values_of("train", variants), values_of("test", test_variants(cfg))
+    generate, train = {}, {}
+    for r in range(cfg.train.replicates):
+        rcfg = replicate_config(cfg, r)
+        gen_cfg = rcfg.section("generate")
+        gen_cfg.pop("experts")
+        for expert in experts:
+            upstream = {"values": values[EXPERT_VARIANT[expert]].key, "tasks": values["dstb"].key}
+            semantic = {**gen_cfg, "expert": expert, "camera": rcfg.section("camera")}
+            generate[(expert, r)] = store.artifact(
+                "generate", semantic, upstream, VERSIONS["generate"]
+            )
+        train_cfg = rcfg.section("train")
+        for name in ("heads", "replicates"):
+            train_cfg.pop(name)
+        for head, expert in trained_models(cfg):
+            train[(head, expert, r)] = store.artifact(
+                "train",
+                {**train_cfg, "head": head},
+                {"generate": generate[(expert, r)].key},
+                VERSIONS["train"],
+            )
     dagger = dagger_rounds(cfg, store, values, generate, train)
-    models = final_models(train, dagger)
-    reads = {**evaluate_upstream(cfg, values, models), **round_upstream(cfg, train, dagger)}
-    upstream = {k: a.key for k, a in reads.items()}
+    plan = Plan(values, test_values, generate, train, None, dagger)
+    upstream = {k: a.key for k, a in evaluate_upstream(cfg, plan).items()}
     planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
-    semantic = {**cfg.section("evaluate"), "camera": cfg.section("camera"), "planner": planner}
+    evaluate_cfg = cfg.section("evaluate")
+    evaluate_cfg.pop("models")  # the policies enter by their files' content
+    semantic = {
+        **evaluate_cfg,
+        "camera": cfg.section("camera"),
+        "planner": planner,
+        "policies": {k: v for k, v in fingerprints.items() if k.startswith(f"{POLICY}:")},
+    }
     evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
-    return Plan(values, generate, train, evaluate, dagger)
+    return dataclasses.replace(plan, evaluate=evaluate)

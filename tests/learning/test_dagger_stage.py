@@ -4,7 +4,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -12,10 +11,12 @@ import pytest
 
 from pipelines.config import load_config
 from pipelines.stages.common import fingerprints
-from pipelines.stages.plan import make_plan
+from pipelines.stages.plan import evaluate_upstream, final_models, make_plan
 from pipelines.store import Store
+from tests.test_pipeline import cli as tiny_cli
 
 TINY = Path(__file__).parents[1] / "data" / "tiny.yaml"
+OTHER_TEST = "{procedural: {seed: 3, width_m: 6, height_m: 5, corridor: false, min_room_m: 2.5}}"
 SETS = (
     "generate.experts=[reachability]",
     "train.heads=[wayptnav]",
@@ -32,20 +33,7 @@ SETS = (
 def cli(workspace, *args) -> list[str]:
     """The CLI on the tiny config with one DAgger round."""
     sets = [a for s in SETS for a in ("--set", s)]
-    return [
-        sys.executable,
-        "-m",
-        "reachnav_cli.main",
-        "--config",
-        str(TINY),
-        "--workspace",
-        str(workspace),
-        "--quiet",
-        "--workers",
-        "1",
-        *sets,
-        *args,
-    ]
+    return tiny_cli(workspace, "--workers", "1", *sets, *args)
 
 
 def reachnav(workspace, *args) -> str:
@@ -108,18 +96,66 @@ def plan_of(tmp_path, *sets):
 
 def test_each_round_is_keyed_by_the_model_before_it_and_evaluation_drives_the_last(tmp_path):
     plan = plan_of(tmp_path)
-    rounds = plan.dagger[("wayptnav", "reachability")]
-    assert [r.round for r in rounds] == [1, 2] and ("e2e", "reachability") not in plan.dagger
-    assert rounds[0].previous is plan.train[("wayptnav", "reachability")]
+    rounds = plan.dagger[("wayptnav", "reachability", 0)]
+    assert [r.round for r in rounds] == [1, 2] and ("e2e", "reachability", 0) not in plan.dagger
+    assert rounds[0].previous is plan.train[("wayptnav", "reachability", 0)]
     assert rounds[1].previous is rounds[0].model
     assert plan.model("wayptnav", "reachability") is rounds[1].model
-    assert plan.model("wayptnav", "reachability", 0) is rounds[0].previous
-    more = plan_of(tmp_path, "dagger.rounds=3").dagger[("wayptnav", "reachability")]
+    assert plan.model("wayptnav", "reachability", 0, 0) is rounds[0].previous
+    assert final_models(plan.train, plan.dagger)[("wayptnav", "reachability", 0)] is rounds[1].model
+    more = plan_of(tmp_path, "dagger.rounds=3").dagger[("wayptnav", "reachability", 0)]
     assert [r.model.key for r in more[:2]] == [r.model.key for r in rounds]  # a round more: reused
     beta = plan_of(tmp_path, "dagger.beta=0.3")
     assert beta.train == plan.train and beta.evaluate.key != plan.evaluate.key
-    assert beta.dagger[("wayptnav", "reachability")][0].data.key != rounds[0].data.key
+    assert beta.dagger[("wayptnav", "reachability", 0)][0].data.key != rounds[0].data.key
     none = plan_of(tmp_path, "dagger.rounds=0")
     assert none.dagger == {} and none.train == plan.train
-    assert none.model("wayptnav", "reachability") == plan.train[("wayptnav", "reachability")]
+    assert none.model("wayptnav", "reachability") == plan.train[("wayptnav", "reachability", 0)]
     assert none.evaluate.key != plan.evaluate.key
+    assert not [k for k in evaluate_upstream(load_config(TINY), none) if "@r" in k]
+
+
+def test_each_replicate_gets_its_own_rounds_on_the_training_value_maps(tmp_path):
+    plan = plan_of(tmp_path, "train.replicates=2")
+    cfg = load_config(TINY, ["dagger.rounds=2", "train.replicates=2"])
+    keys = set()
+    for r in (0, 1):
+        rounds = plan.dagger[("wayptnav", "reachability", r)]
+        assert rounds[0].previous is plan.train[("wayptnav", "reachability", r)]
+        assert rounds[1].previous is rounds[0].model
+        keys |= {rounds[0].data.key, rounds[1].model.key}
+        assert plan.model("wayptnav", "reachability", r) is rounds[-1].model
+    assert len(keys) == 4  # no replicate shares a round's data or model with another
+    # the rounds read the training value maps only: another held-out building keys none anew
+    other = plan_of(tmp_path, "train.replicates=2", f"buildings.test=[{OTHER_TEST}]")
+    assert other.test_values != plan.test_values and other.dagger == plan.dagger
+    upstream = evaluate_upstream(cfg, plan)
+    for r, name in ((0, "wayptnav-reachability"), (1, "wayptnav-reachability-r1")):
+        rounds = plan.dagger[("wayptnav", "reachability", r)]
+        assert upstream[f"model:{name}"] is rounds[-1].model
+        assert upstream[f"model:{name}@r0"] is rounds[0].previous
+        assert upstream[f"model:{name}@r1"] is rounds[1].previous
+    names = [variant for stage, variant, _ in plan.rows() if stage == "dagger"]
+    assert "wayptnav-reachability-r1 round 2 model" in names
+    assert len(names) == 2 * 2 * 2 * 2  # (data, model) x rounds x replicates x experts
+    assert plan_of(tmp_path).dagger[("wayptnav", "reachability", 0)][1].model.key in keys
+
+
+def test_evaluation_drives_every_replicates_rounds_under_its_own_label(tmp_path):
+    from pipelines.stages.evaluate import _driver_name, _round_drivers, _round_model, driver_label
+
+    sets = ["dagger.rounds=2", "train.replicates=2", "evaluate.agents=[wayptnav-reachability]"]
+    cfg = load_config(TINY, sets)
+    plan = make_plan(cfg, Store(tmp_path), fingerprints(cfg))
+    drivers = _round_drivers(cfg, plan)
+    assert drivers == [(f"wayptnav-reachability@r{k}", r) for r in (0, 1) for k in (0, 1)]
+    for agent, r in drivers:
+        k = int(agent.rpartition("@r")[2])
+        assert (
+            _round_model(plan, agent, r) is plan.dagger[("wayptnav", "reachability", r)][k].previous
+        )
+    assert _round_model(plan, "wayptnav-reachability", 1) is plan.model(
+        "wayptnav", "reachability", 1
+    )
+    assert _driver_name("wayptnav-reachability@r0", 1) == "wayptnav-reachability-r1@r0"
+    assert driver_label(cfg, "wayptnav-reachability", 1) == "WayPtNav-ReachabilityCost-r1"
