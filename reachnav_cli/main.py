@@ -166,7 +166,16 @@ def _stage(name: str, session: Session, force: bool, scheduler: str | None = Non
         for line in module.run(session, force=force, **options):
             click.echo(line)
     except KeyboardInterrupt:
-        _fail(f"{name} interrupted; finished units are kept, run the same command to resume", 130)
+        click.echo(
+            f"reachnav: error: {name} interrupted; finished units are kept, run the same command "
+            "to resume",
+            err=True,
+        )
+        sys.stdout.flush()
+        sys.stderr.flush()
+        # the unit's cleanup has run; skip the interpreter's teardown, which a zarr I/O or numba
+        # thread still busy from the dropped unit can crash (exit -11 instead of 130 under load)
+        os._exit(130)
     except ReachnavError as err:  # the user's input or workspace; anything else is a bug
         _fail(str(err))
     except OSError as err:
