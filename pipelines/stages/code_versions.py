@@ -67,7 +67,7 @@ REVIEWED = {
     "compute-values": (12, "bba9e2309dc7"),
     "generate": (6, "33978be6505f"),
     "train": (1, "e4b6e767e67a"),
-    "evaluate": (9, "fd4aa8b6406b"),
+    "evaluate": (9, "eac5e949c62a"),
     "dagger": (1, "79f7d80ccbba"),
 }
 

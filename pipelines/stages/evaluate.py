@@ -12,6 +12,7 @@ from pipelines.stages import common
 from pipelines.stages.compute_values import compute_variant
 from pipelines.stages.plan import (
     EXPERT_VARIANT,
+    NETWORKS,
     POLICY,
     ROUND_MARK,
     Plan,
@@ -26,7 +27,6 @@ EPISODES_FILE = "episodes.json"
 REPORT = "report.md"
 TRAIN_SUFFIX = "-train"  # units that drive training tasks, reported apart from the held-out ones
 CHUNK = 3  # tasks per unit: an agent whose episodes are slow still spreads over the workers
-NETWORKS = ("wayptnav", "e2e")  # agent kinds that drive a trained model of every replicate
 
 
 def run(session, force: bool = False, replot: bool = False):

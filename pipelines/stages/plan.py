@@ -44,6 +44,7 @@ NOT_READ_BY = {
 }
 
 POLICY = "policy"  # agents `policy-<name>` drive the model file `evaluate.models[name]`
+NETWORKS = ("wayptnav", "e2e")  # agent kinds that drive a trained model of every replicate
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,7 @@ def trained_models(cfg: Config) -> list[tuple[str, str]]:
     out = []
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
-        if head in ("wayptnav", "e2e") and (head, expert) not in out:
+        if head in NETWORKS and (head, expert) not in out:
             out.append((head, expert))
     for expert in cfg.generate.experts:
         for head in cfg.train.heads:
@@ -221,7 +222,7 @@ def evaluate_upstream(cfg: Config, plan: Plan) -> dict:
     models = final_models(plan.train, plan.dagger)
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
-        if head in ("wayptnav", "e2e"):
+        if head in NETWORKS:
             for r in range(cfg.train.replicates):
                 out[f"model:{replicate_name(agent, r)}"] = models[(head, expert, r)]
     out.update(round_upstream(cfg, plan))

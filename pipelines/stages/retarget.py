@@ -8,9 +8,9 @@ from pathlib import Path
 import yaml
 
 from pipelines.config import Config, ConfigError, check_name
+from pipelines.stages.plan import NETWORKS
 
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
-NETWORK_KINDS = ("wayptnav", "e2e")
 
 
 def building_entry(text: str) -> dict:
@@ -42,7 +42,7 @@ def model_agents(cfg: Config, models: tuple[str, ...]) -> tuple[list[str], dict[
     agents = [a for a in cfg.evaluate.agents if a.partition("-")[0] == "expert"]
     files: dict[str, str] = {}
     for text in models:
-        if text.partition("-")[0] in NETWORK_KINDS and not Path(text).exists():
+        if text.partition("-")[0] in NETWORKS and not Path(text).exists():
             agents.append(text)
             continue
         name, _, file = text.rpartition("=") if "=" in text else ("", "", text)
@@ -67,7 +67,7 @@ def overrides(cfg: Config, models: tuple[str, ...], buildings: tuple[str, ...]) 
     if models:
         agents, files = model_agents(cfg, models)
         out += [f"evaluate.agents={json.dumps(agents)}", f"evaluate.models={json.dumps(files)}"]
-        if files and not any(a.partition("-")[0] in NETWORK_KINDS for a in agents):
+        if files and not any(a.partition("-")[0] in NETWORKS for a in agents):
             out.append("evaluate.train_tasks=0")  # a policy's own training tasks are not ours
     if buildings:
         out.append(f"buildings.test={json.dumps([building_entry(b) for b in buildings])}")
