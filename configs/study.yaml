@@ -1,9 +1,11 @@
 # The study (`make study`): the paper's comparison at laptop scale, on 2 cores within 90 minutes
-# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost and
-# ReachabilityCost-NoDstb expert data, three replicates per arm (each its own exploration and
-# training seed on the same tasks and value maps), evaluated with both experts on 210 tasks in
-# three held-out buildings, and on 30 training tasks. No E2E agents: exploring data labels
-# waypoints only (see the README). How it differs from the paper: see the README's "Study".
+# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost,
+# ReachabilityCost-NoDstb and ReachabilityCost-Calibrated expert data (the last: value maps with
+# a bound measured from the ReachabilityCost networks' errors, `reachnav calibrate`), three
+# replicates per arm (each its own exploration and training seed on the same tasks and value
+# maps), evaluated with both experts on 210 tasks in three held-out buildings, and on 30
+# training tasks. No E2E agents: exploring data labels waypoints only (see the README). How it
+# differs from the paper: see the README's "Study"; the larger design: configs/study-large.yaml.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
@@ -39,13 +41,22 @@ values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_
 # own choice as its label, so the data holds the states a network's errors lead to
 # An expert episode stops after 40 s (80 in evaluation): the heuristic expert's timeouts in front
 # of narrow doors give no samples and cost the most time.
-generate: {experts: [reachability, heuristic, reachability-nodstb], replan_s: 0.5,
+generate: {experts: [reachability, heuristic, reachability-nodstb, reachability-calibrated],
+           replan_s: 0.5,
            episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
-train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4,
+# 10 epochs (was 16) to fit the fourth arm in 90 minutes: in the 16-epoch run the validation loss
+# of ReachabilityCost's network was 0.158 after epoch 10 and 0.159 after epoch 16
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_size: 48, lr: 5.0e-4,
         replicates: 3}
+# The calibrated bound: the 90th percentile of the gap between the velocities of the
+# ReachabilityCost networks' plans and the expert's from the same states (pooled over the three
+# replicates, 30 training tasks each). A worst-case bound should cover nearly all of the errors;
+# the top tenth are mostly replans where the network turns the other way (|w| gaps near the
+# 1.1 rad/s limit), which no disturbance the controls can overcome stands for.
+calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
-           expert-reachability, expert-heuristic]
+           wayptnav-reachability-calibrated, expert-reachability, expert-heuristic]
   replan_hz: 4.0
   plot_tasks: 4
   train_tasks: 30

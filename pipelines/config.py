@@ -245,6 +245,20 @@ class DaggerConfig:
 
 
 @dataclass(frozen=True)
+class CalibrateConfig:
+    """calibrate: the disturbance bound of the reachability-calibrated expert, measured from a
+    trained network's errors (the paper's future work)."""
+
+    arm: str = _f(
+        "wayptnav-reachability", doc="the network (<head>-<expert>) whose errors are measured"
+    )
+    quantile: float = _f(
+        0.9, 0.01, 1.0, "the bound is this quantile of the measured velocity gaps (|xy|, |w|)"
+    )
+    tasks: int = _f(30, 1, 100000, "training tasks each replicate of the arm drives to measure")
+
+
+@dataclass(frozen=True)
 class EvaluateConfig:
     """evaluate: closed-loop navigation in held-out buildings."""
 
@@ -282,6 +296,7 @@ class Config:
     generate: GenerateConfig = field(default_factory=GenerateConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     dagger: DaggerConfig = field(default_factory=DaggerConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)
     evaluate: EvaluateConfig = field(default_factory=EvaluateConfig)
     source: str = field(default="<defaults>", compare=False)
 
@@ -309,7 +324,12 @@ class Config:
 
 
 CHOICES = {
-    "generate.experts": {"reachability", "heuristic", "reachability-nodstb"},
+    "generate.experts": {
+        "reachability",
+        "heuristic",
+        "reachability-nodstb",
+        "reachability-calibrated",
+    },
     "train.heads": {"wayptnav", "e2e"},
     "train.backbone": {"small", "resnet50"},
     "train.split_by": {"episode", "building"},
@@ -398,9 +418,22 @@ def _check_whole(cfg: Config, path: Path) -> None:
     if len(set(agents)) != len(agents):
         dupe = next(a for a in agents if agents.count(a) > 1)
         raise ConfigError(f"{path}: evaluate.agents: {dupe!r} is listed twice")
+    _check_calibrate(cfg, path)
     for hz in cfg.evaluate.sweep_hz:
         if not isinstance(hz, (int, float)) or isinstance(hz, bool) or not _finite(hz) or hz <= 0:
             raise ConfigError(f"{path}: evaluate.sweep_hz: {hz!r} is not a frequency > 0 (Hz)")
+
+
+def _check_calibrate(cfg: Config, path: Path) -> None:
+    """calibrate.arm names a network trained on an expert with a bound of its own."""
+    head, _, expert = cfg.calibrate.arm.partition("-")
+    experts = sorted(CHOICES["generate.experts"] - {"reachability-calibrated"})
+    if head not in CHOICES["train.heads"] or expert not in experts:
+        raise ConfigError(
+            f"{path}: calibrate.arm: {cfg.calibrate.arm!r} is not <head>-<expert> with head one "
+            f"of {sorted(CHOICES['train.heads'])} and expert one of {experts} (the calibrated "
+            "expert cannot measure its own bound)"
+        )
 
 
 def _check_models(cfg: Config, path: Path) -> None:

@@ -236,6 +236,20 @@ def dagger(session, force, scheduler):
 @cli.command()
 @FORCE
 @SCHEDULER
+@session_command
+def calibrate(session, force, scheduler):
+    """Measure calibrate.arm's errors in closed loop; solve the calibrated value maps from them.
+
+    Each replicate of the arm's network drives the first calibrate.tasks training tasks; at every
+    replan its expert plans from the same state. The bound of the reachability-calibrated
+    expert's value maps is the calibrate.quantile of the velocity gaps (|xy| m/s, |w| rad/s).
+    """
+    _stage("calibrate", session, force, scheduler)
+
+
+@cli.command()
+@FORCE
+@SCHEDULER
 @click.option("--replot", is_flag=True, help="Redraw plots and report from metrics.json only.")
 @click.option(
     "--model",
@@ -276,18 +290,24 @@ def evaluate(force, scheduler, replot, models, buildings, **given):
 @SCHEDULER
 @session_command
 def run(session, force, scheduler):
-    """All stages in order (dagger only with dagger.rounds > 0); finished ones are skipped.
-    Ends with each stage's time.
+    """All stages in order (dagger only with dagger.rounds > 0; calibrate, then generate and
+    train again for the calibrated expert, only when one is configured); finished ones are
+    skipped. Ends with each stage's time.
     """
     import time
 
+    from pipelines.stages.plan import calibrated
+
     times = {}
-    rounds = ["dagger"] if session.config.dagger.rounds else []
-    for name in ["compute-values", "generate", "train", *rounds, "evaluate"]:
+    networks = ["generate", "train"] + (["dagger"] if session.config.dagger.rounds else [])
+    order = ["compute-values", *networks]
+    if calibrated(session.config):
+        order += ["calibrate", *networks]
+    for name in [*order, "evaluate"]:
         opts = {"scheduler": scheduler} if name != "train" else {}
         start = time.perf_counter()
-        _stage(name, session, force, **opts)
-        times[name] = time.perf_counter() - start
+        _stage(name, session, force and name not in times, **opts)
+        times[name] = times.get(name, 0.0) + time.perf_counter() - start
     click.echo(
         "wall time: "
         + ", ".join(f"{k} {v / 60:.1f} min" for k, v in times.items())

@@ -11,12 +11,14 @@ HEURISTICS = "WayPtNav-HeuristicsCost"
 NO_DISTURBANCE = "WayPtNav-ReachabilityCost-NoDstb"
 E2E_REACHABILITY = "E2E-ReachabilityCost"
 E2E_HEURISTICS = "E2E-HeuristicsCost"
+CALIBRATED = "WayPtNav-ReachabilityCost-Calibrated"  # beyond the paper: its future work
 
 # reachnav's agent names -> the paper's
 NAMES = {
     "wayptnav-reachability": REACHABILITY,
     "wayptnav-heuristic": HEURISTICS,
     "wayptnav-reachability-nodstb": NO_DISTURBANCE,
+    "wayptnav-reachability-calibrated": CALIBRATED,
     "e2e-reachability": E2E_REACHABILITY,
     "e2e-heuristic": E2E_HEURISTICS,
 }

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from pipelines.evaluation import paper
+from pipelines.evaluation.calibration import calibration_table
 from pipelines.evaluation.metrics import BINS, EXPERT_PREFIX, OUTCOMES, check_document
 from pipelines.evaluation.replicates import replicate_report
 
@@ -312,6 +313,17 @@ def write_report(doc: Mapping, out_dir, pictures=()) -> Path:
     ]
     if doc.get("replicates"):
         parts += ["", "## Replicated arms", "", replicate_report(doc["replicates"])]
+    if doc.get("calibration"):
+        parts += [
+            "",
+            "## Success against the disturbance bound",
+            "",
+            "Each arm's networks were trained on data of an expert whose value maps assume that "
+            "bound: none (NoDstb), the paper's, or the one measured from the networks' own errors "
+            "(`reachnav calibrate`).",
+            "",
+            calibration_table(doc),
+        ]
     if doc.get("sweep"):
         parts += ["", "## Success against replan frequency", "", frequency_table(doc)]
     if doc.get("training_tasks"):

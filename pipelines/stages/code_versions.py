@@ -42,6 +42,8 @@ STAGE_CODE = {
         "world/camera_model.py",
         "world/scene.py",
         "stages/common.py",
+        "stages/calibrate.py",
+        "evaluation/calibration.py",
         "stages/evaluate.py",
     ),
     "dagger": (
@@ -63,12 +65,16 @@ STAGE_CODE = {
 
 # (format version, code digest) as last reviewed: tests/test_code_versions.py fails when a
 # stage's code changes until both are looked at (bump the version if the output changes).
+# the measurement is the DAgger pass (pipelines/stages/dagger.py) over calibrate.tasks tasks
+STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
+
 REVIEWED = {
-    "compute-values": (12, "bba9e2309dc7"),
-    "generate": (6, "33978be6505f"),
-    "train": (1, "e4b6e767e67a"),
-    "evaluate": (9, "eac5e949c62a"),
-    "dagger": (1, "79f7d80ccbba"),
+    "compute-values": (12, "4075a6842e3b"),
+    "generate": (6, "7cf468988c06"),
+    "train": (1, "42d9e995f349"),
+    "evaluate": (9, "36358b4da00c"),
+    "dagger": (1, "958e5897995b"),
+    "calibrate": (1, "0501d42e620a"),
 }
 
 

@@ -14,6 +14,7 @@ from pipelines.dynamics import CarLimits, Disturbance
 from pipelines.reachability.maps import plain_stats, read_value_map, write_value_map
 from pipelines.reachability.windows import GridSpec, obstacle_field, state_grid, subsample
 from pipelines.stages import common
+from pipelines.stages.plan import CALIBRATED
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import TASKS, VALUES, Artifact, ttc_unit, ttr_unit, write_json_atomic
 
@@ -23,14 +24,13 @@ def run(session, force: bool = False):
     cfg = session.config
     plan = common.plan_for(session)
     for variant, art in plan.values.items():
+        if variant == CALIBRATED:
+            yield f"compute-values [{variant}]: {art.key} made by `reachnav calibrate`"
+            continue
         yield compute_variant(session, cfg, variant, "train", art, force)
-    yield from compute_test_values(session, plan, force)
-
-
-def compute_test_values(session, plan, force: bool = False):
-    """The held-out buildings' value maps of every variant evaluation needs; yields lines."""
     for variant, art in plan.test_values.items():
-        yield compute_variant(session, session.config, variant, "test", art, force)
+        if variant != CALIBRATED:
+            yield compute_variant(session, cfg, variant, "test", art, force)
 
 
 def compute_variant(

@@ -11,6 +11,7 @@ normalisation (the one those weights learned under).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ import numpy as np
 from pipelines.config import Config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, DaggerRound, Plan, replicate_name
+from pipelines.stages.plan import CALIBRATED, EXPERT_VARIANT, DaggerRound, Plan, replicate_name
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import MODEL_FILE, Artifact, file_digest, write_json_atomic
 
@@ -34,6 +35,9 @@ def run(session, force: bool = False):
     lines. A replicate's rounds run under its config (its generate, train and dagger seeds)."""
     plan = common.plan_for(session)
     for (head, expert, r), rounds in plan.dagger.items():
+        if EXPERT_VARIANT[expert] == CALIBRATED and not plan.train[(head, expert, r)].done:
+            yield f"dagger [{replicate_name(f'{head}-{expert}', r)}]: waits for its model"
+            continue
         replicate = common.replicate_session(session, r)
         for rnd in rounds:
             yield relabel(replicate, plan, (head, expert, r), rnd, force)
@@ -55,38 +59,56 @@ def _label(model: tuple[str, str, int], rnd: DaggerRound, what: str) -> str:
 def relabel(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, force) -> str:
     """Drive the previous model on the training tasks, label its states, write the shards; the
     expert plans on the training buildings' value maps (`plan.values`)."""
+    pass_ = Pass(rnd.round, rnd.previous, rnd.data, beta_of(session.config, rnd.round))
+    return drive_and_label(session, plan, model, pass_, _label(model, rnd, "data"), force)
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One closed-loop pass: the model `policy` drives (the expert at a share beta of the
+    replans) and `data` receives the labelled states, their records and the velocity gaps."""
+
+    round: int
+    policy: Artifact
+    data: Artifact
+    beta: float
+
+
+def drive_and_label(
+    session, plan: Plan, model: tuple, pass_: Pass, label: str, force, n_tasks: int | None = None
+) -> str:
+    """A pass over the first `n_tasks` training tasks (all: None) of a model's expert."""
     cfg: Config = session.config
     head, expert, _ = model
-    label = _label(model, rnd, "data")
     values = plan.values[EXPERT_VARIANT[expert]]
-    inputs = {"policy": rnd.previous, "values": values, "tasks": plan.values["dstb"]}
-    skip = common.finished(label, rnd.data, force, inputs)
+    inputs = {"policy": pass_.policy, "values": values, "tasks": plan.values["dstb"]}
+    skip = common.finished(label, pass_.data, force, inputs)
     if skip:
         return skip
-    common.require_intact(rnd.previous, f"the model of round {rnd.round - 1}", _how(rnd.previous))
+    common.require_intact(pass_.policy, f"the model of {label}", _how(pass_.policy))
     common.require_intact(values, "the value maps", "reachnav compute-values")
-    tasks = common.training_tasks(cfg, expert, values)
+    tasks = common.training_tasks(cfg, expert, values)[:n_tasks]
     start = time.perf_counter()
-    with rnd.data.lock():
-        units = relabel_units(cfg, head, expert, rnd, tasks, values)
+    with pass_.data.lock():
+        units = relabel_units(cfg, head, expert, pass_, tasks, values)
         report = run_units(
             relabel_unit,
-            rnd.data,
+            pass_.data,
             units,
             workers=session.workers,
             scheduler=session.scheduler,
             progress=session.progress,
             desc=label,
         )
-        body = _data_manifest(cfg, rnd, units, report.results)
-        rnd.data.write_manifest(body, cfg.to_dict(), inputs)
+        body = _data_manifest(cfg, pass_, units, report.results)
+        pass_.data.write_manifest(body, cfg.to_dict(), inputs)
     gaps = body["prediction_error"]
     xy, w = gaps["xy_norm_m_s"], gaps["w_abs_rad_s"]
     return (
-        f"{report.line(label, rnd.data.key)}, {time.perf_counter() - start:.1f} s: "
+        f"{report.line(label, pass_.data.key)}, {time.perf_counter() - start:.1f} s: "
         f"{body['samples']} labelled states, unlabelled {body['unlabelled']}, "
         f"policy success {body['success']}/{body['episodes']} on training tasks; velocity gap "
-        f"|xy| p50/p90/p95 {_fmt(xy)} m/s, |w| {_fmt(w)} rad/s: {rnd.data.path}"
+        f"|xy| p50/p90/p95 {_fmt(xy)} m/s, |w| {_fmt(w)} rad/s: {pass_.data.path}"
     )
 
 
@@ -100,7 +122,7 @@ def _fmt(p: dict) -> str:
     return "/".join("-" if p[k] is None else f"{p[k]:.3f}" for k in ("p50", "p90", "p95"))
 
 
-def relabel_units(cfg, head, expert, rnd: DaggerRound, tasks, values: Artifact) -> list[Unit]:
+def relabel_units(cfg, head, expert, pass_: Pass, tasks, values: Artifact) -> list[Unit]:
     """The training tasks in shards of generate.episodes_per_shard; plain-data arguments."""
     entries = common.entries_by_name(cfg)
     per = cfg.generate.episodes_per_shard
@@ -109,22 +131,18 @@ def relabel_units(cfg, head, expert, rnd: DaggerRound, tasks, values: Artifact) 
             f"shard-{index:05d}",
             {
                 "tasks": tasks[first : first + per],
-                "first_episode": rnd.round * EPISODE_BASE + first,
+                "first_episode": pass_.round * EPISODE_BASE + first,
                 "head": head,
                 "expert": expert,
                 "entries": {
                     t["building"]: entries[t["building"]] for t in tasks[first : first + per]
                 },
                 "values_dir": str(values.path),
-                "model": str(rnd.previous.path / MODEL_FILE),
+                "model": str(pass_.policy.path / MODEL_FILE),
                 "base_dir": str(cfg.base_dir),
                 "config": cfg.to_dict(),
-                "seed": (cfg.dagger.seed * 1009 + rnd.round) * 100003 + index,
-                "meta": {
-                    "round": rnd.round,
-                    "policy": rnd.previous.key,
-                    "beta": beta_of(cfg, rnd.round),
-                },
+                "seed": (cfg.dagger.seed * 1009 + pass_.round) * 100003 + index,
+                "meta": {"round": pass_.round, "policy": pass_.policy.key, "beta": pass_.beta},
             },
         )
         for index, first in enumerate(range(0, len(tasks), per))
@@ -223,20 +241,20 @@ def _episode_summary(task: dict, run, episode: int, samples) -> dict:
     }
 
 
-def _data_manifest(cfg: Config, rnd: DaggerRound, units: list[Unit], results: dict) -> dict:
-    """The round's manifest: shards, statistics, counts, the policy's outcomes and the gaps."""
+def _data_manifest(cfg: Config, pass_: Pass, units: list[Unit], results: dict) -> dict:
+    """The pass's manifest: shards, statistics, counts, the policy's outcomes and the gaps."""
     from pipelines.datasets import merge_stats
 
     episodes = [e for u in units for e in results[u.name]["episodes"]]
-    gaps = measure_prediction_error(rnd.data, [u.name for u in units])
-    write_json_atomic(rnd.data.path / GAP_REPORT, gaps)
+    gaps = measure_prediction_error(pass_.data, [u.name for u in units])
+    write_json_atomic(pass_.data.path / GAP_REPORT, gaps)
     stats = [results[u.name]["stats"] for u in units if results[u.name]["stats"]]
     return {
-        "round": rnd.round,
-        "policy": rnd.previous.key,
-        "beta": beta_of(cfg, rnd.round),
+        "round": pass_.round,
+        "policy": pass_.policy.key,
+        "beta": pass_.beta,
         "replan_hz": cfg.evaluate.replan_hz,
-        "shards": [common.shard_entry(rnd.data, u.name, results[u.name]) for u in units],
+        "shards": [common.shard_entry(pass_.data, u.name, results[u.name]) for u in units],
         "units": {u.name: {"digest": results[u.name]["digest"]} for u in units},
         "normalization": merge_stats(stats) if stats else None,
         "samples": sum(results[u.name]["samples"] for u in units),

@@ -9,8 +9,10 @@ from pathlib import Path
 from pipelines.config import Config, ConfigError
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
+from pipelines.stages.calibrate import calibrated_config
 from pipelines.stages.compute_values import compute_variant
 from pipelines.stages.plan import (
+    CALIBRATED,
     EXPERT_VARIANT,
     NETWORKS,
     POLICY,
@@ -38,7 +40,10 @@ def run(session, force: bool = False, replot: bool = False):
         return
     for variant, values in plan.test_values.items():
         if not values.done:  # held-out buildings new to this workspace: their value maps first
-            yield compute_variant(session, session.config, variant, "test", values, False)
+            cfg = session.config
+            if variant == CALIBRATED:
+                cfg = calibrated_config(cfg, plan)
+            yield compute_variant(session, cfg, variant, "test", values, False)
     skip = common.finished("evaluate", art, force, _upstream(session.config, plan))
     if skip:
         yield f"{skip}\nreport: {art.path / REPORT}"
@@ -79,6 +84,8 @@ def evaluate_agents(session, plan: Plan, art: Artifact) -> str:
             desc="evaluate",
         )
         doc = _metrics(cfg, art, units, tasks)
+        if plan.calibration:
+            doc["calibration"] = _calibration(cfg, plan, doc)
         write_json_atomic(art.path / METRICS, doc)
         pictures = draw(cfg, art, doc)
         art.write_manifest(
@@ -419,6 +426,35 @@ def _add_replicates(cfg: Config, doc: dict, table: dict) -> None:
     doc["replicates"] = replicate_metrics(outcomes, doc["difficulty"], agent_label(arms[0]))
 
 
+def _calibration(cfg: Config, plan: Plan, doc: dict) -> dict:
+    """doc["calibration"]: the measured errors, the bounds and each reachability arm's success
+    against its value maps' bound."""
+    from pipelines.evaluation.calibration import disturbance_curve
+    from pipelines.learning.dagger import gap_percentiles
+    from pipelines.stages.calibrate import measured_bound, pooled_gaps
+
+    measured = measured_bound(cfg, plan)
+    bounds = {
+        "none": {"xy": 0.0, "phi": 0.0},
+        "paper": {"xy": cfg.robot.disturbance_xy, "phi": cfg.robot.disturbance_phi},
+        "calibrated": {"xy": measured["xy"], "phi": measured["phi"]},
+    }
+    arms = {
+        agent_label(a): a.partition("-")[2]
+        for a in cfg.evaluate.agents
+        if a.partition("-")[0] == cfg.calibrate.arm.partition("-")[0]
+    }
+    return {
+        "arm": cfg.calibrate.arm,
+        "quantile": cfg.calibrate.quantile,
+        "tasks": cfg.calibrate.tasks,
+        "replicates": len(plan.calibration),
+        "prediction_error": gap_percentiles(pooled_gaps(plan)),
+        "bounds": bounds,
+        "curve": disturbance_curve(doc, arms, bounds),
+    }
+
+
 def _difficulty_reference(table: dict) -> str | None:
     """The expert whose trajectories bin the tasks by difficulty: the reachability one if run."""
     experts = [a for a in table if a.startswith("expert-")]
@@ -450,6 +486,12 @@ def draw(cfg: Config, art: Artifact, doc: dict) -> list[str]:
         from pipelines.evaluation.plots import plot_dagger_curve
 
         pictures["Success by DAgger round"] = plot_dagger_curve(doc, out / "dagger.png")
+    if doc.get("calibration", {}).get("curve"):
+        from pipelines.evaluation.calibration import plot_disturbance_curve
+
+        pictures["Success against the disturbance bound"] = plot_disturbance_curve(
+            doc, out / "disturbance.png"
+        )
     if doc.get("sweep"):
         pictures["Success against replan frequency"] = plot_success_vs_frequency(
             doc, out / "frequency.png"

@@ -12,7 +12,8 @@ import numpy as np
 from pipelines.config import Config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
-from pipelines.stages.plan import EXPERT_VARIANT, replicate_name
+from pipelines.stages.calibrate import WAITING
+from pipelines.stages.plan import CALIBRATED, EXPERT_VARIANT, replicate_name
 from pipelines.stages.units import Unit, run_units
 from pipelines.store import EPISODES, Artifact
 
@@ -24,9 +25,12 @@ def run(session, force: bool = False):
     plan = common.plan_for(session)
     for (expert, r), art in plan.generate.items():
         values = plan.values[EXPERT_VARIANT[expert]]
+        if EXPERT_VARIANT[expert] == CALIBRATED and not values.done:
+            yield f"generate [{replicate_name(expert, r)}]: {WAITING}"
+            continue
         replicate = common.replicate_session(session, r)
         yield generate_dataset(replicate, expert, art, values, plan.values["dstb"], force, r)
-    first = {e: a for (e, r), a in plan.generate.items() if r == 0}
+    first = {e: a for (e, r), a in plan.generate.items() if r == 0 and a.done}
     if len(first) > 1:
         png = _comparison_path(first)
         if force or not png.is_file():  # drawn once: a rerun of finished datasets writes nothing

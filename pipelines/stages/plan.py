@@ -28,14 +28,29 @@ from pipelines.store import Artifact, Store
 # compute-values 12, evaluate 9: the training buildings' value maps apart from the held-out
 # buildings' (test tasks sampled per held-out building, with seeds of their own), replicates;
 # dagger 1: DAgger rounds (generate, train and evaluate give the same output without rounds).
-VERSIONS = {"compute-values": 12, "generate": 6, "train": 1, "evaluate": 9, "dagger": 1}
+# calibrate 1: the measured errors of a trained network, the calibrated value maps' bound.
+VERSIONS = {
+    "compute-values": 12,
+    "generate": 6,
+    "train": 1,
+    "evaluate": 9,
+    "dagger": 1,
+    "calibrate": 1,
+}
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
 # horizon and the success radius (a key without them reuses an evaluation when they change).
 EVALUATE_USES_OF_GENERATE = ("alpha", "horizon_s", "goal_radius")
 
-# Which value maps each expert plans with: with the paper's disturbance or without (NoDstb).
-EXPERT_VARIANT = {"reachability": "dstb", "heuristic": "dstb", "reachability-nodstb": "nodstb"}
+# Which value maps each expert plans with: with the paper's disturbance, without (NoDstb), or
+# with a bound measured from a trained network's errors (pipelines/stages/calibrate.py).
+CALIBRATED = "calibrated"
+EXPERT_VARIANT = {
+    "reachability": "dstb",
+    "heuristic": "dstb",
+    "reachability-nodstb": "nodstb",
+    "reachability-calibrated": CALIBRATED,
+}
 
 # The task settings a split's tasks do not depend on (the task files enter through fingerprints).
 NOT_READ_BY = {
@@ -53,7 +68,8 @@ class Plan:
 
     `values` are the training buildings' value maps, `test_values` the held-out buildings' (by
     variant); `generate` is keyed by (expert, replicate), `train` and the DAgger rounds of
-    `dagger` by (head, expert, replicate).
+    `dagger` by (head, expert, replicate); `calibration` (by replicate) measures the errors of
+    calibrate.arm's networks that the calibrated variant's bound comes from.
     """
 
     values: dict[str, Artifact]
@@ -62,6 +78,7 @@ class Plan:
     train: dict[tuple[str, str, int], Artifact]
     evaluate: Artifact
     dagger: dict[tuple[str, str, int], list[DaggerRound]] = field(default_factory=dict)
+    calibration: dict[int, Artifact] = field(default_factory=dict)
 
     def rows(self) -> list[tuple[str, str, Artifact]]:
         """(stage, variant, artifact) for every artifact, in pipeline order."""
@@ -69,6 +86,7 @@ class Plan:
         out += [("compute-values", f"test:{v}", a) for v, a in self.test_values.items()]
         out += [("generate", replicate_name(e, r), a) for (e, r), a in self.generate.items()]
         out += [("train", replicate_name(f"{h}-{e}", r), a) for (h, e, r), a in self.train.items()]
+        out += [("calibrate", f"errors, replicate {r}", a) for r, a in self.calibration.items()]
         for (h, e, r), rounds in self.dagger.items():
             for rnd in rounds:
                 name = f"{replicate_name(f'{h}-{e}', r)} round {rnd.round}"
@@ -205,6 +223,10 @@ def trained_models(cfg: Config) -> list[tuple[str, str]]:
         for head in cfg.train.heads:
             if (head, expert) not in out:
                 out.append((head, expert))
+    arm = tuple(cfg.calibrate.arm.split("-", 1))
+    uses = cfg.generate.experts + [e for _, e in out] + evaluated_experts(cfg)
+    if CALIBRATED in {EXPERT_VARIANT[e] for e in uses} and arm not in out:
+        out.append(arm)  # the calibrated bound is measured on this network
     return out
 
 
@@ -217,8 +239,9 @@ def test_variants(cfg: Config) -> list[str]:
 def evaluate_upstream(cfg: Config, plan: Plan) -> dict:
     """What evaluation reads: every replicate of the models its network agents drive (after the
     last DAgger round), each earlier round's for the learning curve, the held-out buildings'
-    value maps, and the training ones when it drives training tasks."""
-    out = {}
+    value maps, the training ones when it drives training tasks, and the measured errors the
+    calibrated bound came from."""
+    out = {f"calibration:r{r}": a for r, a in plan.calibration.items()}
     models = final_models(plan.train, plan.dagger)
     for agent in cfg.evaluate.agents:
         head, _, expert = agent.partition("-")
@@ -247,6 +270,9 @@ def values_semantic(cfg: Config, variant: str, split: str, fingerprints: dict) -
     robot = cfg.section("robot")
     if variant == "nodstb":
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
+    if variant == CALIBRATED:  # the bound comes from the measurement (an upstream key)
+        robot.pop("disturbance_xy"), robot.pop("disturbance_phi")
+        robot["calibrate"] = {k: v for k, v in cfg.section("calibrate").items()}
     tasks = {k: v for k, v in cfg.section("tasks").items() if k not in NOT_READ_BY[split]}
     return {
         "split": split,
@@ -258,24 +284,61 @@ def values_semantic(cfg: Config, variant: str, split: str, fingerprints: dict) -
     }
 
 
+def calibrated(cfg: Config) -> bool:
+    """Whether some expert of the config plans on the calibrated value maps."""
+    experts = cfg.generate.experts + evaluated_experts(cfg) + [e for _, e in trained_models(cfg)]
+    return any(EXPERT_VARIANT[e] == CALIBRATED for e in experts)
+
+
 def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
     """All artifact keys for a config; `fingerprints` are the building entries', task files' and
     policy files' content hashes (pipelines.stages.common.fingerprints)."""
     experts = list(dict.fromkeys(cfg.generate.experts + [e for _, e in trained_models(cfg)]))
     variants = sorted({EXPERT_VARIANT[e] for e in experts + evaluated_experts(cfg)} | {"dstb"})
 
-    def values_of(split: str, names) -> dict[str, Artifact]:
+    def values_of(split: str, names, upstream=None) -> dict[str, Artifact]:
         return {
             v: store.artifact(
                 "compute-values",
                 values_semantic(cfg, v, split, fingerprints),
-                {},
+                upstream or {},
                 VERSIONS["compute-values"],
             )
             for v in names
         }
 
-    values, test_values = values_of("train", variants), values_of("test", test_variants(cfg))
+    plain = [e for e in experts if EXPERT_VARIANT[e] != CALIBRATED]
+    values = values_of("train", [v for v in variants if v != CALIBRATED])
+    test_values = values_of("test", [v for v in test_variants(cfg) if v != CALIBRATED])
+    generate, train = _networks(cfg, store, values, plain)
+    dagger = dagger_rounds(cfg, store, values, generate, train)
+    calibration = {}
+    if calibrated(cfg):
+        calibration = _calibration(cfg, store, values, final_models(train, dagger))
+        upstream = {f"calibration-r{r}": a.key for r, a in calibration.items()}
+        values.update(values_of("train", [CALIBRATED], upstream))
+        if CALIBRATED in test_variants(cfg):
+            test_values.update(values_of("test", [CALIBRATED], upstream))
+        more = _networks(cfg, store, values, [e for e in experts if e not in plain])
+        generate.update(more[0]), train.update(more[1])
+        dagger.update(dagger_rounds(cfg, store, values, *more))
+    plan = Plan(values, test_values, generate, train, None, dagger, calibration)
+    upstream = {k: a.key for k, a in evaluate_upstream(cfg, plan).items()}
+    planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
+    evaluate_cfg = cfg.section("evaluate")
+    evaluate_cfg.pop("models")  # the policies enter by their files' content
+    semantic = {
+        **evaluate_cfg,
+        "camera": cfg.section("camera"),
+        "planner": planner,
+        "policies": {k: v for k, v in fingerprints.items() if k.startswith(f"{POLICY}:")},
+    }
+    evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
+    return dataclasses.replace(plan, evaluate=evaluate)
+
+
+def _networks(cfg: Config, store: Store, values: dict, experts: list[str]) -> tuple[dict, dict]:
+    """The datasets of some experts and the models trained on them, for every replicate."""
     generate, train = {}, {}
     for r in range(cfg.train.replicates):
         rcfg = replicate_config(cfg, r)
@@ -291,23 +354,37 @@ def make_plan(cfg: Config, store: Store, fingerprints: dict) -> Plan:
         for name in ("heads", "replicates"):
             train_cfg.pop(name)
         for head, expert in trained_models(cfg):
-            train[(head, expert, r)] = store.artifact(
-                "train",
-                {**train_cfg, "head": head},
-                {"generate": generate[(expert, r)].key},
-                VERSIONS["train"],
-            )
-    dagger = dagger_rounds(cfg, store, values, generate, train)
-    plan = Plan(values, test_values, generate, train, None, dagger)
-    upstream = {k: a.key for k, a in evaluate_upstream(cfg, plan).items()}
-    planner = {k: cfg.section("generate")[k] for k in EVALUATE_USES_OF_GENERATE}
-    evaluate_cfg = cfg.section("evaluate")
-    evaluate_cfg.pop("models")  # the policies enter by their files' content
-    semantic = {
-        **evaluate_cfg,
-        "camera": cfg.section("camera"),
-        "planner": planner,
-        "policies": {k: v for k, v in fingerprints.items() if k.startswith(f"{POLICY}:")},
-    }
-    evaluate = store.artifact("evaluate", semantic, upstream, VERSIONS["evaluate"])
-    return dataclasses.replace(plan, evaluate=evaluate)
+            if expert in experts:
+                train[(head, expert, r)] = store.artifact(
+                    "train",
+                    {**train_cfg, "head": head},
+                    {"generate": generate[(expert, r)].key},
+                    VERSIONS["train"],
+                )
+    return generate, train
+
+
+def _calibration(cfg: Config, store: Store, values: dict, models: dict) -> dict[int, Artifact]:
+    """Per replicate, the measurement of calibrate.arm's model driving training tasks (the
+    network always drives; the arm's expert plans from every state it reaches)."""
+    head, _, expert = cfg.calibrate.arm.partition("-")
+    out = {}
+    for r in range(cfg.train.replicates):
+        rcfg = replicate_config(cfg, r)
+        gen_cfg = rcfg.section("generate")
+        gen_cfg.pop("experts")
+        semantic = {
+            "arm": cfg.calibrate.arm,
+            "tasks": cfg.calibrate.tasks,
+            "generate": gen_cfg,
+            "camera": rcfg.section("camera"),
+            "hz": cfg.evaluate.replan_hz,
+            "seed": rcfg.dagger.seed,
+        }
+        upstream = {
+            "policy": models[(head, expert, r)].key,
+            "values": values[EXPERT_VARIANT[expert]].key,
+            "tasks": values["dstb"].key,
+        }
+        out[r] = store.artifact("calibrate", semantic, upstream, VERSIONS["calibrate"])
+    return out

@@ -8,7 +8,8 @@ import time
 
 from pipelines.config import Config, ConfigError
 from pipelines.stages import common
-from pipelines.stages.plan import replicate_name
+from pipelines.stages.calibrate import WAITING
+from pipelines.stages.plan import CALIBRATED, EXPERT_VARIANT, replicate_name
 from pipelines.store import MODEL_FILE, Artifact, StoreError, file_digest
 
 
@@ -16,6 +17,9 @@ def run(session, force: bool = False):
     """Train every model the config asks for; yields closing lines."""
     plan = common.plan_for(session)
     for (head, expert, r), art in plan.train.items():
+        if EXPERT_VARIANT[expert] == CALIBRATED and not plan.generate[(expert, r)].done:
+            yield f"train [{replicate_name(f'{head}-{expert}', r)}]: {WAITING}"
+            continue
         replicate = common.replicate_session(session, r)
         yield train_model(replicate, head, expert, art, plan.generate[(expert, r)], force, r)
 

@@ -1,0 +1,66 @@
+# The study's design at a cluster's scale: five replicates per arm, 500 held-out tasks in five
+# held-out buildings, 12 training buildings, 16 epochs, the calibrated bound measured on 60
+# training tasks per replicate. Run on a Dask cluster (README "Scaling out"):
+#   reachnav --config configs/study-large.yaml --workspace workspace/study-large \
+#       --scheduler tcp://HOST:8786 run
+# Everything else as configs/study.yaml (whose comments say why).
+robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
+# rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
+camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
+buildings:
+  resolution: 0.05
+  # office-like plans, 16 x 12 m: a corridor (1.2 to 2.5 m) and open-plan rooms of 6 to 12 m,
+  # doors 0.8 to 1.2 m, 15% of them narrow (0.6 to 0.75 m), 10% of the floor furniture. Tasks
+  # that cross a door are nearly all hard or medium for the time-optimal expert; easy ones stay in
+  # a room. bench/difficulty_bins.py, expert only, 2 x 30 test tasks: 48/30/22% hard/medium/easy
+  # (the paper: 48/31/20); 12 x 10 m with rooms 4 to 9 m and 3% furniture: 60/32/8; doors 0.8 to
+  # 1.0 m, 20% narrow: 63/28/8
+  train:
+    - procedural: {seed: 1, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 2, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 3, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 4, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 5, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 6, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 7, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 8, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 9, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 10, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 11, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 12, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+  test:
+    - procedural: {seed: 101, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 103, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 104, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+    - procedural: {seed: 105, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
+# 8 goals per training building with 6 starts each: one TTR map serves six episodes
+tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 100, seed: 0}
+# coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
+# steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
+# kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
+values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_lo: -0.15, v_hi: 0.75,
+         phi_cells: 16, window_margin: 1.0}
+# the expert replans every 0.5 s while collecting data (the paper: 1.5 s): three times the samples.
+# explore_p (an option beside the paper's method, DART-style): at half the replans the robot
+# follows a random candidate costing at most twice the best, and the sample keeps the expert's
+# own choice as its label, so the data holds the states a network's errors lead to
+# An expert episode stops after 40 s (80 in evaluation): the heuristic expert's timeouts in front
+# of narrow doors give no samples and cost the most time.
+generate: {experts: [reachability, heuristic, reachability-nodstb, reachability-calibrated],
+           replan_s: 0.5,
+           episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 16, batch_size: 48, lr: 5.0e-4,
+        replicates: 5}
+# The calibrated bound: the 90th percentile of the gap between the velocities of the
+# ReachabilityCost networks' plans and the expert's from the same states (pooled over the three
+# replicates, 30 training tasks each). A worst-case bound should cover nearly all of the errors;
+# the top tenth are mostly replans where the network turns the other way (|w| gaps near the
+# 1.1 rad/s limit), which no disturbance the controls can overcome stands for.
+calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 60}
+evaluate:
+  agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
+           wayptnav-reachability-calibrated, expert-reachability, expert-heuristic]
+  replan_hz: 4.0
+  plot_tasks: 4
+  train_tasks: 60
