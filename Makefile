@@ -35,9 +35,10 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml: three replicates per arm, 210
-	# held-out tasks in three buildings); the solves run best as two single-threaded workers and
-	# the rest as one process whose kernels use both cores; `run` prints each stage's time
+	# the paper's comparison at laptop scale (configs/study.yaml: four arms, the calibrated one
+	# included, three replicates each, 210 held-out tasks in three buildings); the solves run best
+	# as two single-threaded workers and the rest as one process whose kernels use both cores;
+	# `run` prints each stage's time
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 1 run
 

@@ -50,9 +50,10 @@ train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_si
         replicates: 3}
 # The calibrated bound: the 90th percentile of the gap between the velocities of the
 # ReachabilityCost networks' plans and the expert's from the same states (pooled over the three
-# replicates, 30 training tasks each). A worst-case bound should cover nearly all of the errors;
-# the top tenth are mostly replans where the network turns the other way (|w| gaps near the
-# 1.1 rad/s limit), which no disturbance the controls can overcome stands for.
+# replicates, 30 training tasks each, five from each training building). A worst-case bound
+# should cover nearly all of the errors; the 90th rather than the 95th keeps the heading bound
+# clear of the 1.1 rad/s turn-rate limit (the earlier networks' |w| gap: 0.79 at the 90th, 0.98
+# at the 95th percentile; docs/calibration.md).
 calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,

@@ -255,7 +255,13 @@ class CalibrateConfig:
     quantile: float = _f(
         0.9, 0.01, 1.0, "the bound is this quantile of the measured velocity gaps (|xy|, |w|)"
     )
-    tasks: int = _f(30, 1, 100000, "training tasks each replicate of the arm drives to measure")
+    tasks: int = _f(
+        30,
+        1,
+        100000,
+        "training tasks each replicate of the arm drives to measure, taken in turn from each "
+        "training building (as evaluate.train_tasks)",
+    )
 
 
 @dataclass(frozen=True)

@@ -119,6 +119,9 @@ def test_the_evaluation_puts_each_arm_beside_its_bound(calibrated_run):
     report = (plan.evaluate.path / "report.md").read_text()
     assert "## Success against the disturbance bound" in report
     assert (plan.evaluate.path / "pictures" / "disturbance.png").is_file()
+    sets = [a for s in SETS for a in ("--set", s)]
+    printed = subprocess.run(tiny_cli(ws, *sets, "report"), capture_output=True, text=True)
+    assert "success against the disturbance bound" in printed.stdout, printed.stderr
 
 
 def test_a_bound_that_overpowers_the_controls_is_refused(calibrated_run):

@@ -274,6 +274,8 @@ def summary(doc: Mapping) -> str:
     ]
     if doc.get("replicates"):
         parts += ["", replicate_report(doc["replicates"])]
+    if doc.get("calibration"):
+        parts += ["", "success against the disturbance bound:", calibration_table(doc)]
     if doc.get("training_tasks"):
         parts += [
             "",

@@ -70,11 +70,11 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
-    "generate": (6, "7cf468988c06"),
+    "generate": (6, "b7b90d373b53"),
     "train": (1, "42d9e995f349"),
-    "evaluate": (9, "36358b4da00c"),
-    "dagger": (1, "958e5897995b"),
-    "calibrate": (1, "0501d42e620a"),
+    "evaluate": (9, "b11d4afc112a"),
+    "dagger": (1, "048f3c1d83c3"),
+    "calibrate": (2, "85b43d6153b0"),
 }
 
 

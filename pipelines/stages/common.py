@@ -231,6 +231,17 @@ def training_tasks(cfg: Config, expert: str, values: Artifact) -> list[dict]:
     return tasks
 
 
+def training_sample(tasks: list[dict], n: int) -> list[dict]:
+    """n training tasks the value maps call reachable, taken in turn from each training building."""
+    by_building: dict[str, list[dict]] = {}
+    for t in tasks:
+        if t["split"] == "train" and t["reachable"]:
+            by_building.setdefault(t["building"], []).append(t)
+    queues = list(by_building.values())
+    rounds = max((len(q) for q in queues), default=0)
+    return [q[i] for i in range(rounds) for q in queues if i < len(q)][:n]
+
+
 def train_spec(cfg: Config, head: str, workers: int, epochs: int | None = None):
     """The training arguments of one model (`epochs` instead of train.epochs when given)."""
     from pipelines.learning.training import TrainSpec

@@ -77,7 +77,8 @@ class Pass:
 def drive_and_label(
     session, plan: Plan, model: tuple, pass_: Pass, label: str, force, n_tasks: int | None = None
 ) -> str:
-    """A pass over the first `n_tasks` training tasks (all: None) of a model's expert."""
+    """A pass over the training tasks of a model's expert: all, or `n_tasks` of them taken in
+    turn from each training building (evaluation's sample of training tasks)."""
     cfg: Config = session.config
     head, expert, _ = model
     values = plan.values[EXPERT_VARIANT[expert]]
@@ -87,7 +88,9 @@ def drive_and_label(
         return skip
     common.require_intact(pass_.policy, f"the model of {label}", _how(pass_.policy))
     common.require_intact(values, "the value maps", "reachnav compute-values")
-    tasks = common.training_tasks(cfg, expert, values)[:n_tasks]
+    tasks = common.training_tasks(cfg, expert, values)
+    if n_tasks is not None:
+        tasks = common.training_sample(tasks, n_tasks)
     start = time.perf_counter()
     with pass_.data.lock():
         units = relabel_units(cfg, head, expert, pass_, tasks, values)

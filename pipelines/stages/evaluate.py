@@ -174,21 +174,10 @@ def _training_sample(cfg: Config, plan: Plan) -> list[dict]:
     if not cfg.evaluate.train_tasks:
         return []
     how = "reachnav compute-values"
-    return training_sample(
+    return common.training_sample(
         common.require(plan.values["dstb"], "the training tasks", how)["tasks"],
         cfg.evaluate.train_tasks,
     )
-
-
-def training_sample(tasks: list[dict], n: int) -> list[dict]:
-    """n training tasks the value maps call reachable, taken in turn from each training building."""
-    by_building: dict[str, list[dict]] = {}
-    for t in tasks:
-        if t["split"] == "train" and t["reachable"]:
-            by_building.setdefault(t["building"], []).append(t)
-    queues = list(by_building.values())
-    rounds = max((len(q) for q in queues), default=0)
-    return [q[i] for i in range(rounds) for q in queues if i < len(q)][:n]
 
 
 def _upstream(cfg: Config, plan: Plan) -> dict:

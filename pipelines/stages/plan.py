@@ -28,14 +28,15 @@ from pipelines.store import Artifact, Store
 # compute-values 12, evaluate 9: the training buildings' value maps apart from the held-out
 # buildings' (test tasks sampled per held-out building, with seeds of their own), replicates;
 # dagger 1: DAgger rounds (generate, train and evaluate give the same output without rounds).
-# calibrate 1: the measured errors of a trained network, the calibrated value maps' bound.
+# calibrate 1: the measured errors of a trained network, the calibrated value maps' bound;
+# calibrate 2: measured on tasks taken in turn from each training building (were the first).
 VERSIONS = {
     "compute-values": 12,
     "generate": 6,
     "train": 1,
     "evaluate": 9,
     "dagger": 1,
-    "calibrate": 1,
+    "calibrate": 2,
 }
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'
@@ -272,7 +273,7 @@ def values_semantic(cfg: Config, variant: str, split: str, fingerprints: dict) -
         robot.update(disturbance_xy=0.0, disturbance_phi=0.0)
     if variant == CALIBRATED:  # the bound comes from the measurement (an upstream key)
         robot.pop("disturbance_xy"), robot.pop("disturbance_phi")
-        robot["calibrate"] = {k: v for k, v in cfg.section("calibrate").items()}
+        robot["calibrate"] = cfg.section("calibrate")
     tasks = {k: v for k, v in cfg.section("tasks").items() if k not in NOT_READ_BY[split]}
     return {
         "split": split,

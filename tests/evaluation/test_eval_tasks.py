@@ -1,6 +1,6 @@
 """Which tasks evaluate drives: training tasks in turn from each training building."""
 
-from pipelines.stages.evaluate import training_sample
+from pipelines.stages.common import training_sample
 
 
 def _task(i: int, building: str, split: str = "train", reachable: bool = True) -> dict:
