@@ -85,12 +85,12 @@ def plot_disturbance_curve(doc: Mapping, path) -> Path:
     ys = np.array([r["success_pct"] for r in rows], float)
     err = np.abs(np.array([r["interval_pct"] for r in rows], float).T - ys)
     ax.errorbar(xs, ys, err, fmt="o-", capsize=4)
-    for x, y, r in zip(xs, ys, rows):
-        ax.annotate(
+    for i, (x, y, r) in enumerate(zip(xs, ys, rows)):
+        ax.annotate(  # alternately above and below, so that near bounds' labels do not overlap
             f"{r['bound']}: {r['xy_m_s']:.3f} m/s, {r['phi_rad_s']:.2f} rad/s",
             (x, y),
             textcoords="offset points",
-            xytext=(6, 6),
+            xytext=(6, 8 if i % 2 == 0 else -16),
             fontsize=8,
         )
     ax.set(xlabel="heading disturbance bound |dphi| (rad/s)", ylabel="held-out success (%)")

@@ -72,7 +72,7 @@ REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
     "generate": (6, "b7b90d373b53"),
     "train": (1, "42d9e995f349"),
-    "evaluate": (9, "b11d4afc112a"),
+    "evaluate": (9, "2bd6d3dda336"),
     "dagger": (1, "048f3c1d83c3"),
     "calibrate": (2, "85b43d6153b0"),
 }
