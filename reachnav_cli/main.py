@@ -240,9 +240,10 @@ def dagger(session, force, scheduler):
 def calibrate(session, force, scheduler):
     """Measure calibrate.arm's errors in closed loop; solve the calibrated value maps from them.
 
-    Each replicate of the arm's network drives the first calibrate.tasks training tasks; at every
-    replan its expert plans from the same state. The bound of the reachability-calibrated
-    expert's value maps is the calibrate.quantile of the velocity gaps (|xy| m/s, |w| rad/s).
+    Each replicate of the arm's network drives calibrate.tasks training tasks (taken in turn from
+    each training building); at every replan its expert plans from the same state. The bound of
+    the reachability-calibrated expert's value maps is the calibrate.quantile of the velocity gaps
+    (|xy| m/s, |w| rad/s).
     """
     _stage("calibrate", session, force, scheduler)
 

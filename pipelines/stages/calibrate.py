@@ -2,12 +2,12 @@
 
 The paper chose its bound (0.05 m/s in x, y, 0.15 rad/s in heading) "based on empirical results"
 to stand for the network's prediction errors, and names measuring it as future work. Here each
-replicate of `calibrate.arm`'s network drives the first `calibrate.tasks` training tasks in
-closed loop (the DAgger stage's pass, pipelines/stages/dagger.py: the network always drives); at
-each of its replans the arm's expert plans from the same state, and the per-step gap between the
-two plans' velocities is kept. The bound of the `calibrated` value maps is the
-`calibrate.quantile` of the gaps pooled over the replicates: |(vx, vy)| for the xy disc, |w| for
-the heading. Those value maps are solved here once the measurement is done; the
+replicate of `calibrate.arm`'s network drives `calibrate.tasks` training tasks, taken in turn
+from each training building, in closed loop (the DAgger stage's pass, pipelines/stages/dagger.py:
+the network always drives); at each of its replans the arm's expert plans from the same state,
+and the per-step gap between the two plans' velocities is kept. The bound of the `calibrated`
+value maps is the `calibrate.quantile` of the gaps pooled over the replicates: |(vx, vy)| for
+the xy disc, |w| for the heading. Those value maps are solved here once the measurement is done; the
 reachability-calibrated expert then generates and trains like the others.
 """
 
@@ -70,7 +70,7 @@ def measured_bound(cfg: Config, plan: Plan) -> dict:
     gaps = pooled_gaps(plan)
     if not len(gaps):
         raise ReachnavError(
-            f"calibrate: {cfg.calibrate.arm}'s networks made no replans on the first "
+            f"calibrate: {cfg.calibrate.arm}'s networks made no replans on their "
             f"{cfg.calibrate.tasks} training tasks: no errors to take a bound from"
         )
     q = cfg.calibrate.quantile

@@ -72,9 +72,9 @@ REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
     "generate": (6, "b7b90d373b53"),
     "train": (1, "42d9e995f349"),
-    "evaluate": (9, "2bd6d3dda336"),
+    "evaluate": (9, "6679a45ae579"),
     "dagger": (1, "048f3c1d83c3"),
-    "calibrate": (2, "85b43d6153b0"),
+    "calibrate": (2, "1ba08b29fe0b"),
 }
 
 
