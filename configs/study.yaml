@@ -28,8 +28,9 @@ buildings:
     - procedural: {seed: 101, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 103, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
-# 8 goals per training building with 6 starts each: one TTR map serves six episodes
-tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 70, seed: 0}
+# 6 goals per training building with 6 starts each (one TTR map serves six episodes; were 8
+# goals before the DAgger round, cut to fit it in 90 minutes)
+tasks: {train_per_building: 36, starts_per_goal: 6, test_per_building: 70, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
 # steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
 # kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
@@ -44,9 +45,9 @@ values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_
 generate: {experts: [reachability, heuristic, reachability-nodstb, reachability-calibrated],
            replan_s: 0.5,
            episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
-# 10 epochs (was 16) to fit the fourth arm in 90 minutes: in the 16-epoch run the validation loss
-# of ReachabilityCost's network was 0.158 after epoch 10 and 0.159 after epoch 16
-train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_size: 48, lr: 5.0e-4,
+# 6 epochs before the DAgger round (were 10 without it, 16 before the fourth arm: in the 16-epoch
+# run the validation loss of ReachabilityCost's network was 0.158 after epoch 10, 0.159 after 16)
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 6, batch_size: 48, lr: 5.0e-4,
         replicates: 3}
 # The calibrated bound: the 90th percentile of the gap between the velocities of the
 # ReachabilityCost networks' plans and the expert's from the same states (pooled over the three
@@ -55,9 +56,18 @@ train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_si
 # clear of the 1.1 rad/s turn-rate limit (the earlier networks' |w| gap: 0.79 at the 90th, 0.98
 # at the 95th percentile; docs/calibration.md).
 calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
+# DAgger (beyond the paper): after train, each network drives every training task, the expert
+# whose data trained it labels every state it visits, and it is retrained on its dataset and
+# those states, warm-started, for 3 epochs. Relabelling 96 tasks (the first 16 of each building) lifted the
+# ReachabilityCost networks of a 10-epoch study from 45.9% to 58.4% held-out, all 288 to 72.9%
+# (5 epochs; README)
+dagger: {rounds: 1, epochs: 3}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
            wayptnav-reachability-calibrated, expert-reachability, expert-heuristic]
   replan_hz: 4.0
   plot_tasks: 4
   train_tasks: 30
+  # the learning curve's round 0 (train's networks) on the training tasks only: on the held-out
+  # ones too it would cost another 20 minutes
+  curve_held_out: false

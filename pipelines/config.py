@@ -241,6 +241,13 @@ class DaggerConfig:
     )
     beta_decay: float = _f(0.5, 0.0, 1.0, "round r follows the expert at beta * beta_decay^(r-1)")
     epochs: int = _f(4, 1, 100000, "epochs of each retrain, warm-started from the last round")
+    tasks: int = _f(
+        0,
+        0,
+        100000,
+        "training tasks each round drives, shared among the training buildings and spread over "
+        "each one's goals (as evaluate.train_tasks; 0: all of them)",
+    )
     seed: int = _f(0, 0)
 
 
@@ -259,8 +266,8 @@ class CalibrateConfig:
         30,
         1,
         100000,
-        "training tasks each replicate of the arm drives to measure, taken in turn from each "
-        "training building (as evaluate.train_tasks)",
+        "training tasks each replicate of the arm drives to measure, shared among the training "
+        "buildings and spread over each one's goals (as evaluate.train_tasks)",
     )
 
 
@@ -283,6 +290,11 @@ class EvaluateConfig:
     episode_s: float = _f(80.0, 1.0, 1e4)
     plot_tasks: int = _f(4, 0, 100)
     train_tasks: int = _f(0, 0, 100000, "also drive this many training tasks, reported apart")
+    curve_held_out: bool = _f(
+        True,
+        doc="the learning curve drives every DAgger round's model on the held-out tasks too "
+        "(false: the earlier rounds' on the training tasks only)",
+    )
     models: dict = _f(
         {},
         doc="name -> model file (model.pt from train, or its TorchScript export) that the agent "

@@ -70,11 +70,11 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
-    "generate": (6, "b7b90d373b53"),
+    "generate": (6, "353c22599e75"),
     "train": (1, "42d9e995f349"),
-    "evaluate": (9, "6679a45ae579"),
-    "dagger": (1, "048f3c1d83c3"),
-    "calibrate": (2, "1ba08b29fe0b"),
+    "evaluate": (10, "a38f8f0c1f0d"),
+    "dagger": (1, "31df37285697"),
+    "calibrate": (3, "1b9709ad9a80"),
 }
 
 

@@ -232,14 +232,20 @@ def training_tasks(cfg: Config, expert: str, values: Artifact) -> list[dict]:
 
 
 def training_sample(tasks: list[dict], n: int) -> list[dict]:
-    """n training tasks the value maps call reachable, taken in turn from each training building."""
-    by_building: dict[str, list[dict]] = {}
-    for t in tasks:
+    """n training tasks the value maps call reachable: shared out among the training buildings in
+    turn, spread evenly over each building's tasks (so over its goals), in the tasks' order."""
+    by_building: dict[str, list[int]] = {}
+    for i, t in enumerate(tasks):
         if t["split"] == "train" and t["reachable"]:
-            by_building.setdefault(t["building"], []).append(t)
+            by_building.setdefault(t["building"], []).append(i)
     queues = list(by_building.values())
-    rounds = max((len(q) for q in queues), default=0)
-    return [q[i] for i in range(rounds) for q in queues if i < len(q)][:n]
+    shares, left = [0] * len(queues), min(n, sum(map(len, queues)))
+    while left:
+        for k, q in enumerate(queues):
+            if left and shares[k] < len(q):
+                shares[k], left = shares[k] + 1, left - 1
+    picked = {q[j * len(q) // c] for q, c in zip(queues, shares) for j in range(c)}
+    return [tasks[i] for i in sorted(picked)]
 
 
 def train_spec(cfg: Config, head: str, workers: int, epochs: int | None = None):

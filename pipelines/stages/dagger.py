@@ -59,8 +59,10 @@ def _label(model: tuple[str, str, int], rnd: DaggerRound, what: str) -> str:
 def relabel(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, force) -> str:
     """Drive the previous model on the training tasks, label its states, write the shards; the
     expert plans on the training buildings' value maps (`plan.values`)."""
-    pass_ = Pass(rnd.round, rnd.previous, rnd.data, beta_of(session.config, rnd.round))
-    return drive_and_label(session, plan, model, pass_, _label(model, rnd, "data"), force)
+    cfg = session.config
+    pass_ = Pass(rnd.round, rnd.previous, rnd.data, beta_of(cfg, rnd.round))
+    label = _label(model, rnd, "data")
+    return drive_and_label(session, plan, model, pass_, label, force, cfg.dagger.tasks or None)
 
 
 @dataclass(frozen=True)

@@ -361,11 +361,13 @@ def _round_model(plan: Plan, agent: str, replicate: int) -> Artifact:
 
 
 def _round_units(cfg: Config, plan: Plan, tasks: list[dict], train: list[dict]) -> list[Unit]:
-    """The models of the rounds before the last on the test tasks and the training sample."""
+    """The models of the rounds before the last on the training sample and (unless
+    evaluate.curve_held_out is false) the test tasks."""
     hz = cfg.evaluate.replan_hz
+    splits = (("", tasks),) if cfg.evaluate.curve_held_out else ()
     return [
         unit
-        for suffix, chosen in (("", tasks), (TRAIN_SUFFIX, train))
+        for suffix, chosen in (*splits, (TRAIN_SUFFIX, train))
         for driver in _round_drivers(cfg, plan)
         for unit in _units(cfg, plan, driver, hz, chosen, suffix)
     ]

@@ -30,13 +30,16 @@ from pipelines.store import Artifact, Store
 # dagger 1: DAgger rounds (generate, train and evaluate give the same output without rounds).
 # calibrate 1: the measured errors of a trained network, the calibrated value maps' bound;
 # calibrate 2: measured on tasks taken in turn from each training building (were the first).
+# calibrate 3, evaluate 10: the sample of training tasks spread evenly over each building's
+# tasks, so over its goals (were its first ones), driven in the tasks' order (were interleaved by
+# building: every task rebuilt its goal's cost, a 96-task pass took 3 min).
 VERSIONS = {
     "compute-values": 12,
     "generate": 6,
     "train": 1,
-    "evaluate": 9,
+    "evaluate": 10,
     "dagger": 1,
-    "calibrate": 2,
+    "calibrate": 3,
 }
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'

@@ -159,3 +159,19 @@ def test_evaluation_drives_every_replicates_rounds_under_its_own_label(tmp_path)
     )
     assert _driver_name("wayptnav-reachability@r0", 1) == "wayptnav-reachability-r1@r0"
     assert driver_label(cfg, "wayptnav-reachability", 1) == "WayPtNav-ReachabilityCost-r1"
+
+
+def test_a_round_can_drive_a_sample_of_the_tasks_and_the_curve_skip_the_held_out_ones(
+    trained, tmp_path
+):
+    ws = tmp_path / "ws"
+    shutil.copytree(trained, ws)
+    sets = ("--set", "dagger.tasks=2", "--set", "evaluate.curve_held_out=false")
+    reachnav(ws, "dagger", *sets)
+    manifest = json.loads((data_artifact(ws) / "manifest.json").read_text())
+    assert manifest["episodes"] == 2
+    reachnav(ws, "evaluate", *sets, "--set", "evaluate.train_tasks=2")
+    (metrics,) = ws.glob("evaluate/*/metrics.json")
+    (curve,) = json.loads(metrics.read_text())["dagger_curve"].values()
+    assert [sorted(r) for r in curve] == [["round", "train"], ["round", "test", "train"]]
+    assert curve[0]["train"]["n_episodes"] == 2
