@@ -45,9 +45,11 @@ values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_
 generate: {experts: [reachability, heuristic, reachability-nodstb, reachability-calibrated],
            replan_s: 0.5,
            episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
-# 6 epochs before the DAgger round (were 10 without it, 16 before the fourth arm: in the 16-epoch
-# run the validation loss of ReachabilityCost's network was 0.158 after epoch 10, 0.159 after 16)
-train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 6, batch_size: 48, lr: 5.0e-4,
+# 10 epochs (were 16 before the fourth arm: in the 16-epoch run the validation loss of
+# ReachabilityCost's network was 0.158 after epoch 10, 0.159 after 16). At 6 epochs the networks
+# reached 25 to 61 of the 216 training tasks when DAgger drove them (validation loss 0.17-0.20):
+# too little for their round to build on
+train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_size: 48, lr: 5.0e-4,
         replicates: 3}
 # The calibrated bound: the 90th percentile of the gap between the velocities of the
 # ReachabilityCost networks' plans and the expert's from the same states (pooled over the three
