@@ -99,7 +99,7 @@ def plot_success_vs_frequency(doc: Mapping, path) -> Path:
 def plot_dagger_curve(doc: Mapping, path) -> Path:
     """Success % [95% interval] by DAgger round, held-out (solid) and training tasks (dashed)."""
     curve = doc["dagger_curve"]
-    cmap = plt.get_cmap("tab10")
+    cmap = plt.get_cmap("tab20" if len(curve) > 10 else "tab10")
     fig, ax = plt.subplots(figsize=(6, 4))
     for i, (agent, rows) in enumerate(curve.items()):
         for split, style in (("test", "-o"), ("train", "--s")):
@@ -112,14 +112,15 @@ def plot_dagger_curve(doc: Mapping, path) -> Path:
             err = np.abs(ci.T - ys)
             name = "held-out" if split == "test" else "training"
             ax.errorbar(
-                xs, ys, err, fmt=style, color=cmap(i % 10), capsize=3, label=f"{agent}, {name}"
+                xs, ys, err, fmt=style, color=cmap(i % cmap.N), capsize=3, label=f"{agent}, {name}"
             )
     ax.set(
         xlabel="DAgger round (0: the network trained on the expert's data)", ylabel="success (%)"
     )
     ax.set_ylim(0, 100)
     ax.xaxis.get_major_locator().set_params(integer=True)
-    ax.legend(fontsize=8)
+    # beside the axes: a study's twelve drivers would cover the curves
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title("Success by DAgger round")
     return _save(fig, path)
 

@@ -3,12 +3,13 @@
 The paper chose its bound (0.05 m/s in x, y, 0.15 rad/s in heading) "based on empirical results"
 to stand for the network's prediction errors, and names measuring it as future work. Here each
 replicate of `calibrate.arm`'s network drives `calibrate.tasks` training tasks, shared among
-the training buildings and spread over each one's goals, in closed loop (the DAgger stage's pass, pipelines/stages/dagger.py:
-the network always drives); at each of its replans the arm's expert plans from the same state,
-and the per-step gap between the two plans' velocities is kept. The bound of the `calibrated`
-value maps is the `calibrate.quantile` of the gaps pooled over the replicates: |(vx, vy)| for
-the xy disc, |w| for the heading. Those value maps are solved here once the measurement is done; the
-reachability-calibrated expert then generates and trains like the others.
+the training buildings and spread over each one's goals, in closed loop (the DAgger stage's
+pass, pipelines/stages/dagger.py: the network always drives); at each of its replans the arm's
+expert plans from the same state, and the per-step gap between the two plans' velocities is
+kept. The bound of the `calibrated` value maps is the `calibrate.quantile` of the gaps pooled
+over the replicates: |(vx, vy)| for the xy disc, |w| for the heading. Those value maps are
+solved here once the measurement is done; the reachability-calibrated expert then generates and
+trains like the others.
 """
 
 from __future__ import annotations
