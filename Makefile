@@ -36,9 +36,9 @@ demo: install
 
 study: install
 	# the paper's comparison at laptop scale (configs/study.yaml: four arms, the calibrated one
-	# included, three replicates each, 210 held-out tasks in three buildings); the solves run best
-	# as two single-threaded workers and the rest as one process whose kernels use both cores;
-	# `run` prints each stage's time
+	# included, three replicates each, one DAgger round per network, 210 held-out tasks in three
+	# buildings); the solves run best as two single-threaded workers and the rest as one process
+	# whose kernels use both cores; `run` prints each stage's time
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 1 run
 

@@ -60,9 +60,9 @@ train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_si
 calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
 # DAgger (beyond the paper): after train, each network drives every training task, the expert
 # whose data trained it labels every state it visits, and it is retrained on its dataset and
-# those states, warm-started, for 3 epochs. Relabelling 96 tasks (the first 16 of each building) lifted the
-# ReachabilityCost networks of a 10-epoch study from 45.9% to 58.4% held-out, all 288 to 72.9%
-# (5 epochs; README)
+# those states, warm-started, for 3 epochs. On the 8-goal study's ReachabilityCost networks a
+# round over 96 of the 288 tasks lifted held-out success from 45.9% to 58.4%, over all of them
+# to 72.9% (docs/dagger.md)
 dagger: {rounds: 1, epochs: 3}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
@@ -71,5 +71,5 @@ evaluate:
   plot_tasks: 4
   train_tasks: 30
   # the learning curve's round 0 (train's networks) on the training tasks only: on the held-out
-  # ones too it would cost another 20 minutes
+  # ones too it would cost about as long again as the held-out evaluation
   curve_held_out: false

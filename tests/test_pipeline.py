@@ -129,10 +129,13 @@ def test_a_second_run_skips_every_stage_and_writes_nothing(finished):
     assert snapshot(ws) == before  # run, status and report only read
 
 
-def kill_when(workspace, stage, ready, sig):
-    """Start a stage, send it a signal once `ready()` holds, return its exit code."""
+def kill_when(workspace, stage, ready, sig, *args):
+    """Start a stage (with extra CLI args), send it a signal once `ready()` holds, return its exit
+    code."""
     proc = subprocess.Popen(
-        cli(workspace, "--workers", "1", stage), stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        cli(workspace, "--workers", "1", stage, *args),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     deadline = time.monotonic() + 300
     while not ready() and proc.poll() is None and time.monotonic() < deadline:
@@ -162,12 +165,12 @@ def test_killed_stages_resume_to_identical_artifacts(finished, tmp_path):
 
 def test_sigterm_stops_with_an_error_and_marks_nothing_done(tmp_path):
     ws = tmp_path / "ws"
-    code = kill_when(
-        ws, "compute-values", lambda: committed(ws, "compute-values")() >= 1, signal.SIGTERM
-    )
+    more = ("--set", "tasks.train_per_building=24")  # units enough to outlast the signal
+    units = committed(ws, "compute-values")
+    code = kill_when(ws, "compute-values", lambda: units() >= 1, signal.SIGTERM, *more)
     assert code == 130
     assert not list((ws / "compute-values").glob("*/manifest.json"))
-    reachnav(ws, "--workers", "1", "compute-values")
+    reachnav(ws, "--workers", "1", "compute-values", *more)
     assert list((ws / "compute-values").glob("*/manifest.json"))
 
 
