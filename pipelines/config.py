@@ -248,6 +248,13 @@ class DaggerConfig:
         "training tasks each round drives, shared among the training buildings and spread over "
         "each one's goals (as evaluate.train_tasks; 0: all of them)",
     )
+    label_every: int = _f(
+        1,
+        1,
+        1000,
+        "the expert labels the state of every n-th replan of a round (1: every replan); the "
+        "network drives throughout",
+    )
     seed: int = _f(0, 0)
 
 

@@ -8,14 +8,17 @@ from pipelines.datasets import FEATURES, normalization_stats, write_shard
 from pipelines.dynamics import to_robot_frame
 
 
-def episode_samples(result, renderer, k: int, episode_id: int) -> dict:
-    """One sample per replan: image, speeds, goal and waypoint in the robot frame, the k controls
-    applied after it, the state; `renderer` draws the camera view at each replan's pose."""
+def episode_samples(result, renderer, k: int, episode_id: int, rows=None) -> dict:
+    """One sample per replan (or per replan of `rows`, indices in order): image, speeds, goal
+    and waypoint in the robot frame, the k controls applied after it, the state; `renderer`
+    draws the camera view at each replan's pose."""
     replans = result.replans
     states = np.array([r["state"] for r in replans], dtype=np.float64).reshape(-1, 4)
     prev_w = [0.0] + [
         float(r["controls"][-1, 1]) if len(r["controls"]) else 0.0 for r in replans[:-1]
     ]
+    rows = np.arange(len(replans)) if rows is None else np.asarray(rows, np.int64)
+    states, prev_w, replans = states[rows], np.asarray(prev_w)[rows], [replans[i] for i in rows]
     spec = renderer.spec
     return {
         "image": np.stack([renderer.render(s[0], s[1], s[3]) for s in states]).astype(np.uint8)

@@ -7,6 +7,8 @@ from are not labelled and are counted: outside the task's TTR window (the value 
 or in collision (the map's dilated obstacles, or where the TTC map is zero). At the replans where
 the network's plan is followed, the gap between its velocity and that of the expert's plan from
 the same state is recorded per simulation step (the measurement a disturbance bound is taken from).
+With `label_every` n > 1 the expert is asked at every n-th replan only (the others are skipped,
+and the policy drives after them).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pipelines.simulation.episode import EpisodeResult, _execute, run_episode
 
 OUTSIDE_WINDOW = "outside_window"
 COLLISION = "collision"
+SKIPPED = "skipped"  # a replan between two labelled ones (label_every > 1): not asked
 POLICY, EXPERT = 0, 1  # who drove the robot after a replan (the `driver` of a label)
 GAP_COMPONENTS = ("vx", "vy", "w")  # m/s, m/s, rad/s: world-frame velocity and heading rate
 
@@ -46,9 +49,14 @@ class Relabelled:
 
     @property
     def unlabelled(self) -> dict[str, int]:
-        """How many replan states were not labelled, by reason."""
-        counts = Counter(lab["reason"] for lab in self.labels if lab["reason"] is not None)
+        """How many replan states the expert could not label, by reason."""
+        counts = Counter(lab["reason"] for lab in self.labels)
         return {OUTSIDE_WINDOW: counts[OUTSIDE_WINDOW], COLLISION: counts[COLLISION]}
+
+    @property
+    def skipped(self) -> int:
+        """How many replans were not asked for a label (label_every > 1)."""
+        return sum(lab["reason"] == SKIPPED for lab in self.labels)
 
 
 def unlabelled_reason(expert, occupancy, state: np.ndarray) -> str | None:
@@ -70,7 +78,8 @@ def unlabelled_reason(expert, occupancy, state: np.ndarray) -> str | None:
 
 @dataclass
 class MixedPlanner:
-    """The policy's plan, or at a share beta of replans the expert's; labels every state."""
+    """The policy's plan, or at a share beta of replans the expert's; labels the state of every
+    label_every-th replan (the policy drives after the others)."""
 
     policy: object
     expert: object
@@ -80,13 +89,15 @@ class MixedPlanner:
     label_steps: int  # the controls a label holds (the dataset's K)
     gap_steps: int  # steps of a replan interval over which velocities are compared
     limits: CarLimits
+    label_every: int = 1
     labels: list = field(default_factory=list)
     gaps: list = field(default_factory=list)
 
     def plan(self, state, goal_xy):
         """The plan to follow from state; records the expert's label of the state."""
         state = np.asarray(state, np.float64)
-        reason = unlabelled_reason(self.expert, self.occupancy, state)
+        due = len(self.labels) % self.label_every == 0
+        reason = unlabelled_reason(self.expert, self.occupancy, state) if due else SKIPPED
         draw = self.rng.random()  # drawn at every replan: the stream does not depend on reasons
         label = self.expert.plan(state, goal_xy) if reason is None else None
         if label is not None and draw < self.beta:
@@ -135,8 +146,10 @@ def relabel_episode(
     max_time_s: float,
     goal_radius: float,
     limits: CarLimits,
+    label_every: int = 1,
 ) -> Relabelled:
-    """Drive one task under the policy (the expert at a beta share of replans), labelling states."""
+    """Drive one task under the policy (the expert at a beta share of replans), labelling the
+    states of every label_every-th replan."""
     mixed = MixedPlanner(
         policy,
         expert,
@@ -146,6 +159,7 @@ def relabel_episode(
         label_steps,
         replan_steps,
         limits,
+        label_every,
     )
     result = run_episode(
         mixed,
@@ -167,9 +181,8 @@ def labelled_samples(run: Relabelled, renderer, k: int, episode_id: int) -> dict
     rows = run.labelled
     if not rows:
         return None
-    samples = episode_samples(run.result, renderer, k, episode_id)
+    samples = episode_samples(run.result, renderer, k, episode_id, rows)
     labels = [run.labels[i] for i in rows]
-    samples = {name: column[rows] for name, column in samples.items()}
     samples["waypoint"] = np.array(
         [np.zeros(3) if lab["waypoint"] is None else lab["waypoint"] for lab in labels], np.float32
     )

@@ -70,11 +70,11 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
-    "generate": (6, "353c22599e75"),
-    "train": (1, "42d9e995f349"),
+    "generate": (6, "0e4917aa9ee3"),
+    "train": (1, "9ebb7e15954b"),
     "evaluate": (10, "a38f8f0c1f0d"),
-    "dagger": (1, "31df37285697"),
-    "calibrate": (3, "1b9709ad9a80"),
+    "dagger": (1, "0353f7ea0109"),
+    "calibrate": (3, "32eb18b4be6d"),
 }
 
 

@@ -27,7 +27,7 @@ LABELS_FILE = "labels.npz"  # per replan: episode, step, state, driver, why unla
 GAPS_FILE = "gaps.npy"  # per step of the network's replans: velocity gap (vx, vy, w)
 GAP_REPORT = "prediction_error.json"
 EPISODE_BASE = 1_000_000  # round r's episode ids start at r * this (apart from generate's)
-REASONS = ("", "outside_window", "collision")  # codes of labels.npz's `reason`
+REASONS = ("", "outside_window", "collision", "skipped")  # codes of labels.npz's `reason`
 
 
 def run(session, force: bool = False):
@@ -60,7 +60,7 @@ def relabel(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, 
     """Drive the previous model on the training tasks, label its states, write the shards; the
     expert plans on the training buildings' value maps (`plan.values`)."""
     cfg = session.config
-    pass_ = Pass(rnd.round, rnd.previous, rnd.data, beta_of(cfg, rnd.round))
+    pass_ = Pass(rnd.round, rnd.previous, rnd.data, beta_of(cfg, rnd.round), cfg.dagger.label_every)
     label = _label(model, rnd, "data")
     return drive_and_label(session, plan, model, pass_, label, force, cfg.dagger.tasks or None)
 
@@ -68,12 +68,14 @@ def relabel(session, plan: Plan, model: tuple[str, str, int], rnd: DaggerRound, 
 @dataclass(frozen=True)
 class Pass:
     """One closed-loop pass: the model `policy` drives (the expert at a share beta of the
-    replans) and `data` receives the labelled states, their records and the velocity gaps."""
+    replans) and `data` receives the labelled states (of every label_every-th replan), their
+    records and the velocity gaps."""
 
     round: int
     policy: Artifact
     data: Artifact
     beta: float
+    label_every: int = 1
 
 
 def drive_and_label(
@@ -111,10 +113,15 @@ def drive_and_label(
     xy, w = gaps["xy_norm_m_s"], gaps["w_abs_rad_s"]
     return (
         f"{report.line(label, pass_.data.key)}, {time.perf_counter() - start:.1f} s: "
-        f"{body['samples']} labelled states, unlabelled {body['unlabelled']}, "
+        f"{body['samples']} labelled states, unlabelled {body['unlabelled']}{_skipped(body)}, "
         f"policy success {body['success']}/{body['episodes']} on training tasks; velocity gap "
         f"|xy| p50/p90/p95 {_fmt(xy)} m/s, |w| {_fmt(w)} rad/s: {pass_.data.path}"
     )
+
+
+def _skipped(body: dict) -> str:
+    """', <n> skipped' when the pass labelled every n-th replan only."""
+    return f", {body['skipped']} skipped" if body["skipped"] else ""
 
 
 def _how(art: Artifact) -> str:
@@ -147,6 +154,7 @@ def relabel_units(cfg, head, expert, pass_: Pass, tasks, values: Artifact) -> li
                 "base_dir": str(cfg.base_dir),
                 "config": cfg.to_dict(),
                 "seed": (cfg.dagger.seed * 1009 + pass_.round) * 100003 + index,
+                "label_every": pass_.label_every,
                 "meta": {"round": pass_.round, "policy": pass_.policy.key, "beta": pass_.beta},
             },
         )
@@ -167,6 +175,7 @@ def relabel_unit(
     config,
     seed,
     meta,
+    label_every=1,
 ) -> dict:
     """One shard: the policy drives its tasks, the expert labels the states; samples and records."""
     from pipelines.learning.dagger import labelled_samples
@@ -180,7 +189,7 @@ def relabel_unit(
             entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
         )
         run = _relabel_task(
-            cfg, head, expert, building, task, model, values_dir, seed + offset, meta
+            cfg, head, expert, building, task, model, values_dir, seed + offset, meta, label_every
         )
         episode = first_episode + offset
         samples = labelled_samples(run, common.renderer_of(cfg, building), k, episode)
@@ -198,7 +207,9 @@ def relabel_unit(
     return {"episodes": episodes, **write_samples(out / common.SHARD, rows, attrs)}
 
 
-def _relabel_task(cfg: Config, head, expert, building, task: dict, model, values_dir, seed, meta):
+def _relabel_task(
+    cfg: Config, head, expert, building, task: dict, model, values_dir, seed, meta, label_every
+):
     """The model drives one task at the evaluation's replan frequency; the expert labels it."""
     from pipelines.learning.dagger import relabel_episode
     from pipelines.simulation.tasks import Task
@@ -216,6 +227,7 @@ def _relabel_task(cfg: Config, head, expert, building, task: dict, model, values
         max_time_s=cfg.generate.episode_s,
         goal_radius=cfg.generate.goal_radius,
         limits=common.limits_of(cfg),
+        label_every=label_every,
     )
 
 
@@ -242,6 +254,7 @@ def _episode_summary(task: dict, run, episode: int, samples) -> dict:
         "replans": len(run.labels),
         "samples": 0 if samples is None else int(len(samples["step"])),
         "unlabelled": run.unlabelled,
+        "skipped": run.skipped,
         "expert_replans": int(sum(lab["driver"] for lab in run.labels)),
     }
 
@@ -268,6 +281,7 @@ def _data_manifest(cfg: Config, pass_: Pass, units: list[Unit], results: dict) -
         "unlabelled": {
             r: sum(e["unlabelled"][r] for e in episodes) for r in ("outside_window", "collision")
         },
+        "skipped": sum(e.get("skipped", 0) for e in episodes),
         "episode_records": episodes,
         "prediction_error": gaps,
     }

@@ -148,6 +148,8 @@ def dagger_rounds(cfg: Config, store: Store, values: dict, generate: dict, train
         rcfg = replicate_config(cfg, rep)
         knobs = rcfg.section("dagger")
         knobs.pop("rounds"), knobs.pop("heads")
+        if knobs["label_every"] == 1:  # the keys of the rounds made before the option
+            knobs.pop("label_every")
         gen_cfg = rcfg.section("generate")
         gen_cfg.pop("experts")
         train_cfg = rcfg.section("train")

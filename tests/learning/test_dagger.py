@@ -11,12 +11,14 @@ from pipelines.learning.dagger import (
     EXPERT,
     OUTSIDE_WINDOW,
     POLICY,
+    SKIPPED,
     gap_percentiles,
     labelled_samples,
     relabel_episode,
 )
 from pipelines.planning import Expert, ReachabilityCost
 from pipelines.reachability import StateGrid, ValueFunction
+from pipelines.samples import episode_samples
 from pipelines.simulation.episode import run_episode
 from pipelines.simulation.tasks import Task
 from pipelines.world.occupancy import OccupancyMap
@@ -64,7 +66,7 @@ class Straight:
         return Plan.open_loop(np.tile([0.3, 0.0], (20, 1)))
 
 
-def relabel(policy, occupancy, task, beta=0.0, seed=0):
+def relabel(policy, occupancy, task, beta=0.0, seed=0, label_every=1):
     return relabel_episode(
         policy,
         make_expert(),
@@ -77,6 +79,7 @@ def relabel(policy, occupancy, task, beta=0.0, seed=0):
         max_time_s=20.0,
         goal_radius=0.3,
         limits=LIM,
+        label_every=label_every,
     )
 
 
@@ -117,6 +120,36 @@ def test_a_state_outside_the_window_is_not_labelled_and_is_counted(occupancy):
     assert all(run.labels[i]["reason"] == OUTSIDE_WINDOW for i in np.flatnonzero(outside))
     # the velocity gaps are measured at the labelled replans only, over a replan interval each
     assert run.gaps.shape == (10 * len(run.labelled), 3)
+
+
+def test_labelling_every_other_replan_keeps_the_labels_of_those_replans_and_counts_the_rest(
+    occupancy,
+):
+    every = relabel(Straight(), occupancy, DOWN)
+    other = relabel(Straight(), occupancy, DOWN, label_every=2)
+    assert np.array_equal(every.result.states, other.result.states)  # the policy drives alike
+    inside = set(every.labelled)
+    assert other.labelled == [i for i in range(0, len(other.labels), 2) if i in inside]
+    assert all(other.labels[i]["reason"] == SKIPPED for i in range(1, len(other.labels), 2))
+    assert other.skipped == len(other.labels) // 2
+    outside_asked = sum(i % 2 == 0 and i not in inside for i in range(len(other.labels)))
+    assert other.unlabelled == {OUTSIDE_WINDOW: outside_asked, COLLISION: 0}
+    for i in other.labelled:
+        assert np.array_equal(other.labels[i]["waypoint"], every.labels[i]["waypoint"])
+        assert np.array_equal(other.labels[i]["controls"], every.labels[i]["controls"])
+    drawn = []
+    renderer = SimpleNamespace(
+        spec=SimpleNamespace(height=4, width=4),
+        render=lambda x, y, phi: drawn.append((x, y)) or np.zeros((4, 4, 3), np.uint8),
+    )
+    samples = labelled_samples(other, renderer, 30, episode_id=0)
+    assert len(drawn) == len(samples["step"]) == len(other.labelled)  # only those are rendered
+    steps = [other.result.replans[i]["step"] for i in other.labelled]
+    assert samples["step"].tolist() == steps
+    whole = episode_samples(other.result, renderer, 30, 0)  # every replan: the previous turn rate
+    for name in ("speed", "goal", "state"):
+        assert np.array_equal(samples[name], whole[name][other.labelled])
+    assert len(other.gaps) == 10 * len(other.labelled)
 
 
 def test_beta_one_follows_the_expert_everywhere_it_can_label(occupancy):

@@ -89,6 +89,16 @@ def test_a_killed_round_resumes_to_the_same_shards(trained, tmp_path):
     assert status.count("dagger") == 2 and "missing" not in status.split("evaluate")[0]
 
 
+def test_a_round_labelling_every_other_replan_counts_the_replans_it_skipped(trained, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(trained, ws)
+    out = reachnav(ws, "--set", "dagger.label_every=2", "dagger")
+    m = json.loads((data_artifact(ws) / "manifest.json").read_text())
+    replans = [e["replans"] for e in m["episode_records"]]
+    assert m["skipped"] == sum(n // 2 for n in replans) > 0 and f"{m['skipped']} skipped" in out
+    assert m["samples"] + sum(m["unlabelled"].values()) + m["skipped"] == sum(replans)
+
+
 def plan_of(tmp_path, *sets):
     cfg = load_config(TINY, ["dagger.rounds=2", *sets])
     return make_plan(cfg, Store(tmp_path), fingerprints(cfg))
@@ -108,6 +118,10 @@ def test_each_round_is_keyed_by_the_model_before_it_and_evaluation_drives_the_la
     beta = plan_of(tmp_path, "dagger.beta=0.3")
     assert beta.train == plan.train and beta.evaluate.key != plan.evaluate.key
     assert beta.dagger[("wayptnav", "reachability", 0)][0].data.key != rounds[0].data.key
+    every = plan_of(tmp_path, "dagger.label_every=1").dagger[("wayptnav", "reachability", 0)]
+    assert [r.data.key for r in every] == [r.data.key for r in rounds]  # the default's keys
+    other = plan_of(tmp_path, "dagger.label_every=2").dagger[("wayptnav", "reachability", 0)]
+    assert other[0].data.key != rounds[0].data.key and other[0].previous == rounds[0].previous
     none = plan_of(tmp_path, "dagger.rounds=0")
     assert none.dagger == {} and none.train == plan.train
     assert none.model("wayptnav", "reachability") == plan.train[("wayptnav", "reachability", 0)]
