@@ -37,10 +37,9 @@ demo: install
 study: install
 	# the paper's comparison at laptop scale (configs/study.yaml: four arms, the calibrated one
 	# included, three replicates each, one DAgger round per network, 210 held-out tasks in three
-	# buildings); the solves run best as two single-threaded workers and the rest as one process
-	# whose kernels use both cores; `run` prints each stage's time
-	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study compute-values
-	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 1 run
+	# buildings) on two single-threaded workers (training: one process, its kernels on both
+	# cores); `run` prints each stage's time
+	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 2 run
 
 bench: install
 	# the bench extra brings hj_reachability (JAX on the CPU), the second method the solver is compared with

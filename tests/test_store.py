@@ -65,7 +65,11 @@ import os
 import numba
 
 def report_threads(path, value):
-    return {"numba": numba.get_num_threads(), "omp": os.environ["OMP_NUM_THREADS"]}
+    return {
+        "numba": numba.get_num_threads(),
+        "numba_pool": numba.config.NUMBA_NUM_THREADS,
+        "omp": os.environ["OMP_NUM_THREADS"],
+    }
 """
 
 
@@ -84,6 +88,8 @@ def test_pool_workers_share_the_cores_out(tmp_path, monkeypatch):
     share = max(1, (os.cpu_count() or 1) // 2)
     for u in units:
         assert report.results[u.name]["numba"] == share
+        # no idle numba threads beyond the share: they slowed two workers beside torch's
+        assert report.results[u.name]["numba_pool"] == share
         assert report.results[u.name]["omp"] == str(share)
 
 

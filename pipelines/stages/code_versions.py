@@ -70,11 +70,11 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
-    "generate": (6, "0e4917aa9ee3"),
-    "train": (1, "9ebb7e15954b"),
-    "evaluate": (10, "a38f8f0c1f0d"),
-    "dagger": (1, "0353f7ea0109"),
-    "calibrate": (3, "32eb18b4be6d"),
+    "generate": (6, "eb82f44ee236"),
+    "train": (2, "15220b7b114b"),
+    "evaluate": (11, "77fe28fa2392"),
+    "dagger": (2, "1ab5d59a2008"),
+    "calibrate": (4, "9c0e6e79fefd"),
 }
 
 

@@ -171,13 +171,16 @@ def tracker_of(cfg: Config, cost=None):
     return waypoint_tracker(camera_of(cfg), limits_of(cfg), cfg.generate.horizon_s, cost)
 
 
-def network_agent(cfg: Config, kind: str | None, building, model_path: str, steps: int):
+def network_agent(
+    cfg: Config, kind: str | None, building, model_path: str, steps: int, renderer=None
+):
     """A trained network as a planner for one building: WayPtNav ('wayptnav') or 'e2e' (None:
-    the model's own head, for a policy file)."""
+    the model's own head, for a policy file); it sees through `renderer` (default: the
+    building's)."""
     from pipelines.evaluation.agents import ControlAgent, WaypointAgent
 
     net = load_model(model_path, kind)
-    renderer = renderer_of(cfg, building)
+    renderer = renderer or renderer_of(cfg, building)
     if net.config.head == "e2e":
         return ControlAgent(net, renderer, steps)
     return WaypointAgent(net, renderer, steps, tracker_of(cfg))

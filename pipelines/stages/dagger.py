@@ -180,6 +180,7 @@ def relabel_unit(
     """One shard: the policy drives its tasks, the expert labels the states; samples and records."""
     from pipelines.learning.dagger import labelled_samples
     from pipelines.samples import write_samples
+    from pipelines.world.camera import FrameMemo
 
     cfg = Config.from_dict(config)
     k = replan_steps(cfg.generate.replan_s)
@@ -188,11 +189,22 @@ def relabel_unit(
         building = common.load_building(
             entries[task["building"]], base_dir, cfg.buildings.resolution, cfg.robot.radius
         )
+        views = FrameMemo(common.renderer_of(cfg, building))  # the labels reuse the policy's
         run = _relabel_task(
-            cfg, head, expert, building, task, model, values_dir, seed + offset, meta, label_every
+            cfg,
+            head,
+            expert,
+            building,
+            task,
+            model,
+            values_dir,
+            seed + offset,
+            meta,
+            label_every,
+            views,
         )
         episode = first_episode + offset
-        samples = labelled_samples(run, common.renderer_of(cfg, building), k, episode)
+        samples = labelled_samples(run, views, k, episode)
         if samples is not None:
             rows.append(samples)
         records.append(_label_records(run, episode))
@@ -208,15 +220,26 @@ def relabel_unit(
 
 
 def _relabel_task(
-    cfg: Config, head, expert, building, task: dict, model, values_dir, seed, meta, label_every
+    cfg: Config,
+    head,
+    expert,
+    building,
+    task: dict,
+    model,
+    values_dir,
+    seed,
+    meta,
+    label_every,
+    renderer,
 ):
-    """The model drives one task at the evaluation's replan frequency; the expert labels it."""
+    """The model drives one task at the evaluation's replan frequency, seeing through
+    `renderer`; the expert labels it."""
     from pipelines.learning.dagger import relabel_episode
     from pipelines.simulation.tasks import Task
 
     steps = replan_steps(1.0 / cfg.evaluate.replan_hz)
     return relabel_episode(
-        common.network_agent(cfg, head, building, model, steps),
+        common.network_agent(cfg, head, building, model, steps, renderer),
         common.make_expert(cfg, expert, building, task, Path(values_dir)),
         building.map,
         Task.from_dict(task),

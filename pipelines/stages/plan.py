@@ -36,10 +36,10 @@ from pipelines.store import Artifact, Store
 VERSIONS = {
     "compute-values": 12,
     "generate": 6,
-    "train": 1,
-    "evaluate": 10,
-    "dagger": 1,
-    "calibrate": 3,
+    "train": 2,
+    "evaluate": 11,
+    "dagger": 2,
+    "calibrate": 4,
 }
 
 # Settings of the generate section that evaluation uses too: the experts' cost, the trackers'

@@ -237,9 +237,12 @@ def _init_worker(parent: int, threads: int) -> None:
 def _limit_threads(threads: int) -> None:
     """Cap numba's, torch's (OpenMP) and the software rasteriser's threads per worker, so that
     N workers together run no more threads than there are cores."""
+    # numba reads NUMBA_NUM_THREADS when first imported; a larger pool left idle beside torch's
+    # made every worker of two several times slower (both pools' threads spin while waiting)
+    os.environ["NUMBA_NUM_THREADS"] = str(threads)
+    os.environ["OMP_NUM_THREADS"] = str(threads)  # torch reads it when first imported
     import numba
 
-    os.environ["OMP_NUM_THREADS"] = str(threads)  # torch reads it when first imported
     os.environ["LP_NUM_THREADS"] = str(threads if threads > 1 else 0)  # 0: draw in this thread
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     if "torch" in sys.modules:

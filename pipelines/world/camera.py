@@ -213,6 +213,23 @@ def _delete_keeping_display(gl: pyrender.OffscreenRenderer) -> None:
 _RENDERERS: OrderedDict = OrderedDict()
 
 
+class FrameMemo:
+    """A renderer that keeps the frames it drew by pose, so a pose drawn twice is rendered once
+    (a DAgger episode's policy and its label samples see the same views)."""
+
+    def __init__(self, renderer):
+        self.renderer = renderer
+        self.spec = renderer.spec
+        self._frames: dict[tuple[float, float, float], np.ndarray] = {}
+
+    def render(self, x: float, y: float, phi: float) -> np.ndarray:
+        """The view from (x, y) with heading phi, drawn on first request."""
+        key = (float(x), float(y), float(phi))
+        if key not in self._frames:
+            self._frames[key] = self.renderer.render(x, y, phi)
+        return self._frames[key]
+
+
 def renderer_for(scene_key, scene_factory, spec: CameraSpec = DEFAULT_SPEC, **kwargs) -> Renderer:
     """The process's renderer for a scene, built by `scene_factory()` on first use and reused after.
 

@@ -119,6 +119,21 @@ def test_heads_shapes_and_resize():
     assert model.reduce[0].out_channels == 128 and model.reduce[0].kernel_size == (3, 3)
 
 
+def test_the_channels_last_layout_computes_what_the_plain_one_does():
+    torch.manual_seed(0)
+    model = NavNet(ModelConfig()).eval()
+    convs = [m.weight for m in model.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
+    plain = NavNet(ModelConfig()).to(memory_format=torch.contiguous_format).eval()
+    plain.load_state_dict(model.state_dict())
+    image = torch.randint(0, 256, (4, 64, 64, 3), dtype=torch.uint8)
+    goal, speed = torch.randn(4, 2), torch.randn(4, 2)
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model.predict(image, goal, speed), plain.predict(image, goal, speed)
+        )
+
+
 def test_resnet_backbone_model_runs():
     model = NavNet(ModelConfig(backbone="resnet50", image_size=64)).eval()
     assert model.predict(

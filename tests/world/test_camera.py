@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipelines.world.camera import Renderer, camera_pose, clear_renderers, renderer_for
+from pipelines.world.camera import (
+    FrameMemo,
+    Renderer,
+    camera_pose,
+    clear_renderers,
+    renderer_for,
+)
 from pipelines.world.camera_model import CameraSpec
 from pipelines.world.occupancy import OccupancyMap
 from pipelines.world.scene import extrude, quads_mesh
@@ -164,6 +170,19 @@ def test_renderer_for_builds_once_per_key(room):
         assert a is b and a is not c and len(calls) == 2
     finally:
         clear_renderers()
+
+
+def test_frame_memo_draws_each_pose_once_and_returns_the_renderers_frames(room):
+    with Renderer(extrude(room), SPEC) as renderer:
+        drawn = []
+        draw = renderer.render
+        renderer.render = lambda *pose: drawn.append(pose) or draw(*pose)
+        memo = FrameMemo(renderer)
+        a, b, again = (memo.render(*p) for p in (POSES[0], POSES[1], POSES[0]))
+        assert drawn == [POSES[0], POSES[1]] and memo.spec == SPEC
+        np.testing.assert_array_equal(a, draw(*POSES[0]))
+        np.testing.assert_array_equal(b, draw(*POSES[1]))
+        assert again is a
 
 
 def test_closed_renderer_refuses_to_render(room):
