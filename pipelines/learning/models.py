@@ -228,7 +228,7 @@ class NavNet(nn.Module):
         self.head = nn.Linear(width, config.target_dim)
         self._register_stats(stats)
         # the images arrive as (B, H, W, 3): in this layout the convolutions need no transpose
-        # (training ran 1.3x, one view's prediction 1.4x as fast on the CPU)
+        # (one view's prediction 1.4x as fast on the CPU, a training step 1.0x to 1.2x)
         self.to(memory_format=torch.channels_last)
 
     def _flat_size(self) -> int:
