@@ -1,9 +1,10 @@
-"""Whole stages on one workspace per worker count: compute-values, generate at 224 x 224, evaluate.
+"""Whole stages on one workspace per worker count: compute-values, generate at 224 x 224, train
+(a small WayPtNav network), evaluate (both experts and the network).
 
 Each stage runs as a user runs it (a fresh `reachnav` process: process start and numba cache
 loads included) with `--workers 1` (one process, its kernels on every core) and `--workers 2`
 (two single-threaded workers), so the table shows which is faster on this machine. A first pass
-of the three stages, timed apart, fills numba's kernel cache (as the first run after a change to
+of the stages, timed apart, fills numba's kernel cache (as the first run after a change to
 the package's source does), so neither column pays the compile.
 """
 
@@ -35,9 +36,11 @@ CONFIG = {  # the study's grids and experts on one training and one test buildin
         "window_margin": 1.0,
     },
     "generate": {"experts": ["reachability"], "replan_s": 0.5, "episodes_per_shard": 3},
-    "evaluate": {"agents": ["expert-reachability", "expert-heuristic"]},
+    # the network drives as the study's do (64 px); its skill does not matter here, its cost does
+    "train": {"heads": ["wayptnav"], "image_size": 64, "epochs": 2, "batch_size": 16},
+    "evaluate": {"agents": ["expert-reachability", "expert-heuristic", "wayptnav-reachability"]},
 }
-STAGES = ("compute-values", "generate", "evaluate")
+STAGES = ("compute-values", "generate", "train", "evaluate")
 
 
 def stage(ws: Path, cfg: Path, name: str, workers: int) -> tuple[float, str]:
@@ -60,6 +63,17 @@ def episodes(ws: Path) -> int:
     )
 
 
+def unit_seconds(ws: Path) -> str:
+    """Seconds an episode inside the evaluation's units, the experts' and the network's apart."""
+    by = {}
+    for path in ws.glob("evaluate/*/units/*/unit.json"):
+        unit = json.loads(path.read_text())
+        kind = "expert" if unit["agent"].startswith("expert-") else "network"
+        seconds, n = by.get(kind, (0.0, 0))
+        by[kind] = (seconds + unit["seconds"], n + unit["episodes"])
+    return "inside units " + ", ".join(f"{k} {s / n:.2f} s" for k, (s, n) in sorted(by.items()))
+
+
 def main() -> None:
     """Print each stage's wall time with 1 and 2 workers, samples/s and seconds per episode."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -79,16 +93,16 @@ def main() -> None:
                     samples = int(re.search(r"(\d+) samples", out).group(1))
                     note = f" ({samples / seconds:.1f} samples/s)"
                 if name == "evaluate":
-                    note = f" ({seconds / episodes(ws):.2f} s an episode)"
+                    note = f" ({seconds / episodes(ws):.2f} s an episode; {unit_seconds(ws)})"
                 rows[name][workers] = f"{seconds:.1f} s{note}"
         print(
-            f"the study's grids, 1 training + 1 test building; a first pass of the three stages "
+            f"the study's grids, 1 training + 1 test building; a first pass of the stages "
             f"{warm:.1f} s (the kernels compiled, if the cache did not hold them); then stage "
             "wall times:"
         )
-        print(f"{'stage':16s} {'--workers 1':34s} --workers 2")
+        print(f"{'stage':16s} {'--workers 1':60s} --workers 2")
         for name, by in rows.items():
-            print(f"{name:16s} {by[1]:34s} {by[2]}")
+            print(f"{name:16s} {by[1]:60s} {by[2]}")
 
 
 if __name__ == "__main__":
