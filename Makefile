@@ -37,8 +37,8 @@ demo: install
 study: install
 	# the paper's comparison at laptop scale (configs/study.yaml: four arms, the calibrated one
 	# included, three replicates each, one DAgger round per network, 210 held-out tasks in three
-	# buildings) on two single-threaded workers (training: one process, its kernels on both
-	# cores); `run` prints each stage's time
+	# buildings) on two single-threaded workers (two trainings side by side); `run` prints each
+	# stage's time
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 2 run
 
 bench: install

@@ -2,12 +2,15 @@
 
 Two figures per case: `step` times forward + backward + Adam on in-memory batches; `train` runs
 pipelines.learning.training.train end to end on a small synthetic shard (zarr reads, augmentation).
+Last, two trainings side by side (the train and dagger stages on two workers) against one.
 Usage: python bench/bench_training.py [--steps N] [--threads T] [--skip-train]
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
+import os
 import sys
 import tempfile
 import time
@@ -26,12 +29,14 @@ from pipelines.learning.training import TrainSpec, train
 CASES = [("small", 64, 48), ("resnet50", 224, 8)]  # backbone, input size, batch
 
 
-def step_rate(backbone: str, size: int, batch: int, device: str, steps: int) -> float:
-    """Samples/s of training steps on random in-memory batches (224 px source images)."""
+def step_rate(
+    backbone: str, size: int, batch: int, device: str, steps: int, source: int = 224
+) -> float:
+    """Samples/s of training steps on random in-memory batches of `source` px images."""
     model = NavNet(ModelConfig(backbone=backbone, image_size=size)).to(device)
     opt = torch.optim.Adam(model.parameters(), 1e-4, weight_decay=1e-6)
     gen = torch.Generator().manual_seed(0)
-    image = torch.randint(0, 256, (batch, 224, 224, 3), dtype=torch.uint8, device=device)
+    image = torch.randint(0, 256, (batch, source, source, 3), dtype=torch.uint8, device=device)
     goal, speed, target = (torch.randn(batch, n, device=device) for n in (2, 2, 3))
     amp = device.startswith("cuda")
 
@@ -100,6 +105,33 @@ def train_rate(
     return s["samples_per_s"], s["data_wait_fraction"]
 
 
+def side_by_side(steps: int) -> tuple[float, float]:
+    """The study's training step (small backbone, 64 px views, batch 48) in samples/s: one
+    process on every core against two single-threaded processes at once (their sum)."""
+    return _rates(1, os.cpu_count() or 1, steps)[0], sum(_rates(2, 1, steps))
+
+
+def _rates(n: int, threads: int, steps: int) -> list[float]:
+    """The step rates of n processes of `threads` threads, started together."""
+    ctx = multiprocessing.get_context("spawn")
+    barrier, results = ctx.Barrier(n), ctx.Queue()
+    procs = [ctx.Process(target=_steps, args=(threads, steps, barrier, results)) for _ in range(n)]
+    for p in procs:
+        p.start()
+    rates = [results.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return rates
+
+
+def _steps(threads: int, steps: int, barrier, results) -> None:
+    """In a child: the step rate at `threads` threads, timed once every child is ready."""
+    torch.set_num_threads(threads)
+    step_rate("small", 64, 48, "cpu", 2, source=64)  # warm
+    barrier.wait()
+    results.put(step_rate("small", 64, 48, "cpu", steps, source=64))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5)
@@ -131,6 +163,12 @@ def main() -> None:
                     )
                     line += f" | train() {sps:8.1f} samples/s, data wait {100 * wait:4.1f}%"
                 print(line, flush=True)
+    one, two = side_by_side(max(args.steps, 100))
+    print(
+        f"two trainings side by side (small 64px from 64 px views, batch 48): one process "
+        f"{one:.1f} samples/s on {os.cpu_count()} threads, two single-threaded {two:.1f} "
+        f"together ({two / one:.2f}x)"
+    )
 
 
 if __name__ == "__main__":

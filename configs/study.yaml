@@ -28,10 +28,10 @@ buildings:
     - procedural: {seed: 101, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 103, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
-# 6 goals per training building with 6 starts each (one TTR map serves six episodes). With 8
-# goals (`--set tasks.train_per_building=48`) every arm does better held-out (62.5 to 71.7%
-# against 47.0 to 62.5%), but the study takes longer than 90 minutes here (README "The study")
-tasks: {train_per_building: 36, starts_per_goal: 6, test_per_building: 70, seed: 0}
+# 8 goals per training building with 6 starts each (one TTR map serves six episodes). With 6
+# goals (`--set tasks.train_per_building=36`) every arm did worse held-out (47.0 to 62.5% against
+# 62.5 to 71.7%, README "The study")
+tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 70, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
 # steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
 # kept at 0.05 m for the cost (at 0.1 m the expert timed out in front of 0.6-0.75 m doors)
@@ -61,10 +61,11 @@ train: {heads: [wayptnav], backbone: small, image_size: 64, epochs: 10, batch_si
 calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
 # DAgger (beyond the paper): after train, each network drives every training task, the expert
 # whose data trained it labels every state it visits, and it is retrained on its dataset and
-# those states, warm-started, for 3 epochs. Labelling every other replan (`label_every: 2`)
-# saves a sixth to a third of the relabelling but cost the 6-goal ReachabilityCost networks 6.5
-# points held-out (docs/dagger.md)
-dagger: {rounds: 1, epochs: 3}
+# those states, warm-started, for 5 epochs (3 epochs: the 8-goal ReachabilityCost networks
+# reached 68.1% held-out against 72.9% after 5, docs/dagger.md). Labelling every other replan
+# (`label_every: 2`) saves a sixth to a third of the relabelling but cost the 6-goal
+# ReachabilityCost networks 6.5 points held-out (docs/dagger.md)
+dagger: {rounds: 1, epochs: 5}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
            wayptnav-reachability-calibrated, expert-reachability, expert-heuristic]

@@ -472,3 +472,21 @@ def test_train_says_it_redoes_a_model_whose_manifest_was_damaged(finished, tmp_p
     out = reachnav(ws, "--workers", "1", "train").stdout
     assert f"{manifest.parent.name}: " in out and "redone after a damaged manifest" in out
     assert out.count("redone after") == 1 and out.count("done already") == 3
+
+
+def test_two_workers_train_the_models_side_by_side_to_the_same_losses(finished, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(finished[0], ws)
+    shutil.rmtree(ws / "train")
+    out = reachnav(ws, "--workers", "2", "train").stdout
+    assert out.count("steps, val loss") == 4
+    losses = {}
+    for root in (finished[0], ws):
+        for m in sorted((root / "train").glob("*/manifest.json")):
+            losses.setdefault(m.parent.name, []).append(
+                json.loads(m.read_text())["summary"]["final_val_loss"]
+            )
+    # the same keys and, one thread each instead of two in one process, the same training
+    assert all(len(pair) == 2 for pair in losses.values()) and len(losses) == 4
+    for one_process, side_by_side in losses.values():
+        assert side_by_side == pytest.approx(one_process, rel=1e-3)

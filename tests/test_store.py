@@ -5,7 +5,7 @@ import json
 import pytest
 
 from pipelines.config import load_config
-from pipelines.stages.units import Unit, run_units
+from pipelines.stages.units import Unit, run_calls, run_units
 from pipelines.store import Store, StoreError, stage_key
 
 
@@ -70,6 +70,17 @@ def report_threads(path, value):
         "numba_pool": numba.config.NUMBA_NUM_THREADS,
         "omp": os.environ["OMP_NUM_THREADS"],
     }
+
+def torch_threads(value, folder):
+    import pathlib
+    import time
+    import torch
+
+    (pathlib.Path(folder) / str(value)).touch()
+    deadline = time.monotonic() + 60
+    while len(list(pathlib.Path(folder).iterdir())) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)  # returns once the other call has started: they run side by side
+    return os.getpid(), torch.get_num_threads(), value
 """
 
 
@@ -91,6 +102,25 @@ def test_pool_workers_share_the_cores_out(tmp_path, monkeypatch):
         # no idle numba threads beyond the share: they slowed two workers beside torch's
         assert report.results[u.name]["numba_pool"] == share
         assert report.results[u.name]["omp"] == str(share)
+
+
+def test_calls_run_side_by_side_one_per_worker_each_with_its_share(tmp_path, monkeypatch):
+    import importlib
+    import os
+    import sys
+
+    (tmp_path / "threads_probe.py").write_text(PROBE)
+    monkeypatch.setattr(sys, "path", [str(tmp_path), *sys.path])
+    probe = importlib.import_module("threads_probe")
+    (tmp_path / "started").mkdir()
+    calls = [(probe.torch_threads, (i, str(tmp_path / "started"))) for i in range(2)]
+    results = list(run_calls(calls, workers=2, desc="probe", progress=False))
+    pids = {pid for pid, _, _ in results}
+    assert sorted(v for _, _, v in results) == [0, 1]
+    assert len(pids) == 2 and os.getpid() not in pids  # two worker processes
+    assert {t for _, t, _ in results} == {max(1, (os.cpu_count() or 1) // 2)}
+    one = list(run_calls(calls, workers=1, desc="probe", progress=False))
+    assert [v for *_, v in one] == [0, 1] and {pid for pid, *_ in one} == {os.getpid()}
 
 
 def test_leftovers_of_a_killed_run_are_cleaned(tmp_path):

@@ -71,10 +71,10 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
     "generate": (6, "eb82f44ee236"),
-    "train": (2, "15220b7b114b"),
+    "train": (2, "910522b07082"),
     "evaluate": (11, "77fe28fa2392"),
-    "dagger": (2, "1ab5d59a2008"),
-    "calibrate": (4, "9c0e6e79fefd"),
+    "dagger": (2, "3d120375b9eb"),
+    "calibrate": (4, "1f1a21f66f66"),
 }
 
 

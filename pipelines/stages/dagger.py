@@ -20,7 +20,7 @@ from pipelines.config import Config
 from pipelines.planning.factory import replan_steps
 from pipelines.stages import common
 from pipelines.stages.plan import CALIBRATED, EXPERT_VARIANT, DaggerRound, Plan, replicate_name
-from pipelines.stages.units import Unit, run_units
+from pipelines.stages.units import Unit, run_units, side_by_side
 from pipelines.store import MODEL_FILE, Artifact, file_digest, write_json_atomic
 
 LABELS_FILE = "labels.npz"  # per replan: episode, step, state, driver, why unlabelled
@@ -31,17 +31,26 @@ REASONS = ("", "outside_window", "collision", "skipped")  # codes of labels.npz'
 
 
 def run(session, force: bool = False):
-    """Every configured round of every model of every replicate, in order; yields closing
-    lines. A replicate's rounds run under its config (its generate, train and dagger seeds)."""
+    """Every configured round of every model of every replicate, round by round: each model's
+    relabel pass (its shards over the workers), then their retrains side by side; yields
+    closing lines. A replicate's rounds run under its config (its generate, train and dagger
+    seeds)."""
     plan = common.plan_for(session)
+    models = {}
     for (head, expert, r), rounds in plan.dagger.items():
         if EXPERT_VARIANT[expert] == CALIBRATED and not plan.train[(head, expert, r)].done:
             yield f"dagger [{replicate_name(f'{head}-{expert}', r)}]: waits for its model"
             continue
-        replicate = common.replicate_session(session, r)
-        for rnd in rounds:
-            yield relabel(replicate, plan, (head, expert, r), rnd, force)
-            yield retrain(replicate, plan, (head, expert, r), rnd, force)
+        models[(head, expert, r)] = (common.replicate_session(session, r), rounds)
+    for k in range(max((len(rounds) for _, rounds in models.values()), default=0)):
+        now = {m: (s, rounds[k]) for m, (s, rounds) in models.items() if k < len(rounds)}
+        for model, (replicate, rnd) in now.items():
+            yield relabel(replicate, plan, model, rnd, force)
+        calls = [
+            (retrain, s, (plan, model, rnd, force), rnd.model.done and not force)
+            for model, (s, rnd) in now.items()
+        ]
+        yield from side_by_side(session, calls, f"dagger round {k + 1} retrain")
 
 
 def beta_of(cfg: Config, round: int) -> float:

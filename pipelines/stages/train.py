@@ -10,18 +10,22 @@ from pipelines.config import Config, ConfigError
 from pipelines.stages import common
 from pipelines.stages.calibrate import WAITING
 from pipelines.stages.plan import CALIBRATED, EXPERT_VARIANT, replicate_name
+from pipelines.stages.units import side_by_side
 from pipelines.store import MODEL_FILE, Artifact, StoreError, file_digest
 
 
 def run(session, force: bool = False):
     """Train every model the config asks for; yields closing lines."""
     plan = common.plan_for(session)
+    calls = []
     for (head, expert, r), art in plan.train.items():
         if EXPERT_VARIANT[expert] == CALIBRATED and not plan.generate[(expert, r)].done:
             yield f"train [{replicate_name(f'{head}-{expert}', r)}]: {WAITING}"
             continue
         replicate = common.replicate_session(session, r)
-        yield train_model(replicate, head, expert, art, plan.generate[(expert, r)], force, r)
+        args = (head, expert, art, plan.generate[(expert, r)], force, r)
+        calls.append((train_model, replicate, args, art.done and not force))
+    yield from side_by_side(session, calls, "train")
 
 
 def train_model(

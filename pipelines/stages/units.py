@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import dataclasses
 import hashlib
 import json
 import multiprocessing
@@ -178,26 +180,69 @@ def _dispatch(fn, artifact, todo, workers, scheduler):
         for unit in todo:
             yield unit.name, execute_unit(fn, artifact, unit)
     else:
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=ctx,
-            initializer=_init_worker,
-            initargs=(os.getpid(), max(1, (os.cpu_count() or 1) // workers)),
-        ) as pool:
+        with _pool(workers) as pool:
             futures = {pool.submit(execute_unit, fn, artifact, u): u.name for u in todo}
-            pending = set(futures)
-            try:
-                while pending:
-                    # timed: a Ctrl-C the kernel hands to another of this process's threads
-                    # (the pool's) is only raised here once the main thread wakes
-                    done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
-                    for fut in done:
-                        yield futures[fut], fut.result()
-            except BaseException:
-                _stop(pool)
-                drop_partials(artifact, todo)
-                raise
+            yield from _as_finished(pool, futures, lambda: drop_partials(artifact, todo))
+
+
+def run_calls(calls: list[tuple[Callable, tuple]], workers: int, desc: str, progress: bool):
+    """Run independent calls `(fn, args)` side by side, one per worker process with its share of
+    the cores (in this process when workers <= 1); yield their results as they finish."""
+    with tqdm(total=len(calls), desc=desc, unit="job", disable=not progress) as bar:
+        if workers <= 1 or len(calls) <= 1:
+            for fn, args in calls:
+                yield fn(*args)
+                bar.update()
+            return
+        with _pool(min(workers, len(calls))) as pool:
+            futures = {pool.submit(fn, *args): i for i, (fn, args) in enumerate(calls)}
+            for _, result in _as_finished(pool, futures):
+                yield result
+                bar.update()
+
+
+def side_by_side(session, calls: list[tuple], desc: str):
+    """Run trainings `(fn, session, args, done)`, one per local worker, each in one thread: two
+    single-threaded trainings together step about 1.4x as many samples a second as one in two
+    threads (docs/performance.md). Those done already, and all under torchrun or a Dask
+    scheduler, run in this process; yields each closing line as it finishes."""
+    for fn, s, args, _ in [c for c in calls if c[3]]:
+        yield fn(s, *args)  # says it is done, without starting a worker
+    todo = [c for c in calls if not c[3]]
+    workers = session.workers
+    if session.scheduler or int(os.environ.get("WORLD_SIZE", "1")) > 1 or len(todo) <= 1:
+        workers = 1
+    solo = {"quiet": True, "workers": 1} if workers > 1 else {}
+    jobs = [(fn, (dataclasses.replace(s, **solo), *args)) for fn, s, args, _ in todo]
+    yield from run_calls(jobs, workers, desc, session.progress and workers > 1)
+
+
+@contextlib.contextmanager
+def _pool(workers: int):
+    """A spawn pool of `workers` processes, each capped to its share of the cores."""
+    share = max(1, (os.cpu_count() or 1) // workers)
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), share)
+    ) as pool:
+        yield pool
+
+
+def _as_finished(pool: cf.ProcessPoolExecutor, futures: dict, cleanup: Callable = lambda: None):
+    """Yield (futures[f], f.result()) as futures finish; on an error or interrupt stop the pool
+    at once and clean up before re-raising."""
+    pending = set(futures)
+    try:
+        while pending:
+            # timed: a Ctrl-C the kernel hands to another of this process's threads (the pool's)
+            # is only raised here once the main thread wakes
+            done, pending = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                yield futures[fut], fut.result()
+    except BaseException:
+        _stop(pool)
+        cleanup()
+        raise
 
 
 STOP_WAIT_S = 5.0  # a terminated worker gets this long to exit before it is killed

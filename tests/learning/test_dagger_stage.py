@@ -89,6 +89,20 @@ def test_a_killed_round_resumes_to_the_same_shards(trained, tmp_path):
     assert status.count("dagger") == 2 and "missing" not in status.split("evaluate")[0]
 
 
+def test_two_workers_relabel_every_model_then_retrain_them_side_by_side(trained, tmp_path):
+    ws = tmp_path / "ws"
+    shutil.copytree(trained, ws)
+    two = ("--set", "train.replicates=2", "--workers", "2")
+    for stage in ("generate", "train"):  # replicate 1's data and model
+        reachnav(ws, *two, stage)
+    lines = [ln for ln in reachnav(ws, *two, "dagger").splitlines() if "dagger [" in ln]
+    kinds = ["data" if "labelled states" in ln else "model" for ln in lines]
+    assert kinds == ["data", "data", "model", "model"]  # round by round: relabels, retrains
+    assert all("warm start from" in ln for ln in lines[2:])
+    again = reachnav(ws, *two, "dagger")
+    assert again.count("done already") == 4
+
+
 def test_a_round_labelling_every_other_replan_counts_the_replans_it_skipped(trained, tmp_path):
     ws = tmp_path / "ws"
     shutil.copytree(trained, ws)
