@@ -29,8 +29,8 @@ buildings:
     - procedural: {seed: 102, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
     - procedural: {seed: 103, width_m: 16, height_m: 12, door_width_m: [0.8, 1.2], narrow_door_fraction: 0.15, min_room_m: 6.0, max_room_m: 12.0, clutter_density: 0.10}
 # 8 goals per training building with 6 starts each (one TTR map serves six episodes). With 6
-# goals (`--set tasks.train_per_building=36`) every arm did worse held-out (47.0 to 62.5% against
-# 62.5 to 71.7%, README "The study")
+# goals (`--set tasks.train_per_building=36`) every arm did worse held-out (47.0 to 62.5%
+# against 62.5 to 71.7%, both with a 3-epoch round: docs/study-history.md)
 tasks: {train_per_building: 48, starts_per_goal: 6, test_per_building: 70, seed: 0}
 # coarser than the paper's value maps (0.1 m, 9 speeds, 30 headings, 2 m margin): 0.15 m/s speed
 # steps (0 and 0.6 are nodes), 16 headings, 1 m margin; TTC solved at 0.05 m as the paper's, but
