@@ -1,5 +1,5 @@
-# The study (`make study`): the paper's comparison at laptop scale, on 2 cores within 90 minutes
-# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost,
+# The study (`make study`): the paper's comparison at laptop scale, on 2 cores in about 140
+# minutes (measured: README; the target is 90). WayPtNav trained on ReachabilityCost, HeuristicsCost,
 # ReachabilityCost-NoDstb and ReachabilityCost-Calibrated expert data (the last: value maps with
 # a bound measured from the ReachabilityCost networks' errors, `reachnav calibrate`), three
 # replicates per arm (each its own exploration and training seed on the same tasks and value
