@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export PYOPENGL_PLATFORM := egl
 
-.PHONY: install test fuzz demo study bench lint clean
+.PHONY: install test fuzz demo study study-calibrated bench lint clean
 
 install: $(STAMP)
 
@@ -35,11 +35,18 @@ demo: install
 	$(BIN)/reachnav --config configs/demo.yaml --workspace workspace/demo run
 
 study: install
-	# the paper's comparison at laptop scale (configs/study.yaml: four arms, the calibrated one
-	# included, three replicates each, one DAgger round per network, 210 held-out tasks in three
-	# buildings) on two single-threaded workers (two trainings side by side); `run` prints each
-	# stage's time
+	# the paper's comparison at laptop scale (configs/study.yaml: three arms, three replicates
+	# each, one DAgger round per network, 210 held-out tasks in three buildings) on two
+	# single-threaded workers (two trainings side by side); `run` prints each stage's time
 	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 2 run
+
+study-calibrated: install
+	# the study's fourth arm in its workspace (after `make study`): the disturbance bound measured
+	# from the ReachabilityCost networks' errors, the calibrated expert's data and networks, and
+	# an evaluation of both reachability arms on the study's tasks
+	$(BIN)/reachnav --config configs/study.yaml --workspace workspace/study --workers 2 \
+		--set 'generate.experts=[reachability,reachability-calibrated]' \
+		--set 'evaluate.agents=[wayptnav-reachability,wayptnav-reachability-calibrated]' run
 
 bench: install
 	# the bench extra brings hj_reachability (JAX on the CPU), the second method the solver is compared with

@@ -2,13 +2,15 @@
 
 Two figures per case: `step` times forward + backward + Adam on in-memory batches; `train` runs
 pipelines.learning.training.train end to end on a small synthetic shard (zarr reads, augmentation).
-Last, two trainings side by side (the train and dagger stages on two workers) against one.
+Last, two trainings side by side (the train and dagger stages on two workers) against one. On a
+device with native bfloat16 every case runs in both precisions (`train.precision`).
 Usage: python bench/bench_training.py [--steps N] [--threads T] [--skip-train]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import multiprocessing
 import os
 import sys
@@ -24,13 +26,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pipelines.datasets import normalization_stats, write_shard
 from pipelines.learning.augment import AugmentSpec, augment
 from pipelines.learning.models import ModelConfig, NavNet
-from pipelines.learning.training import TrainSpec, train
+from pipelines.learning.training import TrainSpec, bf16_autocast, train
 
 CASES = [("small", 64, 48), ("resnet50", 224, 8)]  # backbone, input size, batch
 
 
 def step_rate(
-    backbone: str, size: int, batch: int, device: str, steps: int, source: int = 224
+    backbone: str,
+    size: int,
+    batch: int,
+    device: str,
+    steps: int,
+    source: int = 224,
+    precision: str = "auto",
 ) -> float:
     """Samples/s of training steps on random in-memory batches of `source` px images."""
     model = NavNet(ModelConfig(backbone=backbone, image_size=size)).to(device)
@@ -39,10 +47,11 @@ def step_rate(
     image = torch.randint(0, 256, (batch, source, source, 3), dtype=torch.uint8, device=device)
     goal, speed, target = (torch.randn(batch, n, device=device) for n in (2, 2, 3))
     amp = device.startswith("cuda")
+    bf16 = bf16_autocast(device, precision)
 
     def one():
         x = augment(image.permute(0, 3, 1, 2).float() / 255.0, AugmentSpec(0.5), gen)
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp):
+        with torch.autocast(device.split(":")[0], dtype=torch.bfloat16, enabled=bf16):
             out = model(x, goal, speed)
         loss = ((out.float() - model.encode(target)) ** 2).mean()
         opt.zero_grad()
@@ -89,9 +98,11 @@ def train_rate(
     device: str,
     steps: int,
     workers: int,
+    precision: str,
 ):
     """Samples/s and data-wait fraction of train() for a few steps."""
     spec = TrainSpec(
+        precision=precision,
         backbone=backbone,
         image_size=size,
         batch_size=batch,
@@ -105,17 +116,19 @@ def train_rate(
     return s["samples_per_s"], s["data_wait_fraction"]
 
 
-def side_by_side(steps: int) -> tuple[float, float]:
+def side_by_side(steps: int, precision: str) -> tuple[float, float]:
     """The study's training step (small backbone, 64 px views, batch 48) in samples/s: one
     process on every core against two single-threaded processes at once (their sum)."""
-    return _rates(1, os.cpu_count() or 1, steps)[0], sum(_rates(2, 1, steps))
+    one = _rates(1, os.cpu_count() or 1, steps, precision)[0]
+    return one, sum(_rates(2, 1, steps, precision))
 
 
-def _rates(n: int, threads: int, steps: int) -> list[float]:
+def _rates(n: int, threads: int, steps: int, precision: str) -> list[float]:
     """The step rates of n processes of `threads` threads, started together."""
     ctx = multiprocessing.get_context("spawn")
     barrier, results = ctx.Barrier(n), ctx.Queue()
-    procs = [ctx.Process(target=_steps, args=(threads, steps, barrier, results)) for _ in range(n)]
+    args = (threads, steps, precision, barrier, results)
+    procs = [ctx.Process(target=_steps, args=args) for _ in range(n)]
     for p in procs:
         p.start()
     rates = [results.get(timeout=600) for _ in procs]
@@ -124,12 +137,12 @@ def _rates(n: int, threads: int, steps: int) -> list[float]:
     return rates
 
 
-def _steps(threads: int, steps: int, barrier, results) -> None:
+def _steps(threads: int, steps: int, precision: str, barrier, results) -> None:
     """In a child: the step rate at `threads` threads, timed once every child is ready."""
     torch.set_num_threads(threads)
-    step_rate("small", 64, 48, "cpu", 2, source=64)  # warm
+    step_rate("small", 64, 48, "cpu", 2, source=64, precision=precision)  # warm
     barrier.wait()
-    results.put(step_rate("small", 64, 48, "cpu", steps, source=64))
+    results.put(step_rate("small", 64, 48, "cpu", steps, source=64, precision=precision))
 
 
 def main() -> None:
@@ -149,26 +162,38 @@ def main() -> None:
         val = None if args.skip_train else shard(Path(root), 8, "val.zarr")[0]
         for device in devices:
             name = torch.cuda.get_device_name() if device == "cuda" else "cpu"
-            for backbone, size, cpu_batch in CASES:
+            precisions = ["fp32", "bf16"] if bf16_autocast(device, "auto") else ["fp32"]
+            for (backbone, size, cpu_batch), precision in itertools.product(CASES, precisions):
                 batch = cpu_batch if device == "cpu" else 48
                 steps = args.steps if device == "cpu" else 20
-                rate = step_rate(backbone, size, batch, device, steps)
+                rate = step_rate(backbone, size, batch, device, steps, precision=precision)
                 line = (
-                    f"{name:>24s} {backbone:>9s} {size}px batch {batch:3d}: "
+                    f"{name:>24s} {backbone:>9s} {size}px batch {batch:3d} {precision}: "
                     f"step {rate:8.1f} samples/s"
                 )
                 if path is not None:
                     sps, wait = train_rate(
-                        path, val, stats, backbone, size, batch, device, steps, args.workers
+                        path,
+                        val,
+                        stats,
+                        backbone,
+                        size,
+                        batch,
+                        device,
+                        steps,
+                        args.workers,
+                        precision,
                     )
                     line += f" | train() {sps:8.1f} samples/s, data wait {100 * wait:4.1f}%"
                 print(line, flush=True)
-    one, two = side_by_side(max(args.steps, 100))
-    print(
-        f"two trainings side by side (small 64px from 64 px views, batch 48): one process "
-        f"{one:.1f} samples/s on {os.cpu_count()} threads, two single-threaded {two:.1f} "
-        f"together ({two / one:.2f}x)"
-    )
+    for precision in ["fp32", "bf16"] if bf16_autocast("cpu", "auto") else ["fp32"]:
+        one, two = side_by_side(max(args.steps, 100), precision)
+        print(
+            f"two trainings side by side (small 64px from 64 px views, batch 48, {precision}): "
+            f"one process {one:.1f} samples/s on {os.cpu_count()} threads, two single-threaded "
+            f"{two:.1f} together ({two / one:.2f}x)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -1,11 +1,12 @@
-# The study (`make study`): the paper's comparison at laptop scale, on 2 cores in about 140
-# minutes (measured: README; the target is 90). WayPtNav trained on ReachabilityCost, HeuristicsCost,
-# ReachabilityCost-NoDstb and ReachabilityCost-Calibrated expert data (the last: value maps with
-# a bound measured from the ReachabilityCost networks' errors, `reachnav calibrate`), three
-# replicates per arm (each its own exploration and training seed on the same tasks and value
-# maps), evaluated with both experts on 210 tasks in three held-out buildings, and on 30
-# training tasks. No E2E agents: exploring data labels waypoints only (see the README). How it
-# differs from the paper: see the README's "Study"; the larger design: configs/study-large.yaml.
+# The study (`make study`): the paper's comparison at laptop scale, on 2 cores within 90 minutes
+# (measured: README). WayPtNav trained on ReachabilityCost, HeuristicsCost and
+# ReachabilityCost-NoDstb expert data, three replicates per arm (each its own exploration and
+# training seed on the same tasks and value maps), one DAgger round each, evaluated with both
+# experts on 210 tasks in three held-out buildings, and on 30 training tasks. The calibrated arm
+# (value maps with a bound measured from the ReachabilityCost networks' errors, `reachnav
+# calibrate`) is added to the same workspace by `make study-calibrated` (measured: README). No
+# E2E agents: exploring data labels waypoints only (see the README). How it differs from the
+# paper: see the README's "Study"; the larger design: configs/study-large.yaml.
 robot: {v_max: 0.6, w_max: 1.1, a_max: 0.4, radius: 0.18, disturbance_xy: 0.05, disturbance_phi: 0.15}
 # rendered at the network's input size (the paper: 224 x 224 into an ImageNet ResNet-50)
 camera: {height_m: 0.8, tilt_deg: 45.0, fov_deg: 90.0, width: 64, height: 64}
@@ -43,7 +44,7 @@ values: {xy_spacing: 0.1, ttc_spacing: 0.05, ttc_resample: false, v_cells: 7, v_
 # own choice as its label, so the data holds the states a network's errors lead to
 # An expert episode stops after 40 s (80 in evaluation): the heuristic expert's timeouts in front
 # of narrow doors give no samples and cost the most time.
-generate: {experts: [reachability, heuristic, reachability-nodstb, reachability-calibrated],
+generate: {experts: [reachability, heuristic, reachability-nodstb],
            replan_s: 0.5,
            episodes_per_shard: 12, episode_s: 40.0, explore_p: 0.5, explore_slack: 1.0}
 # 10 epochs (were 16 before the fourth arm: in the 16-epoch run the validation loss of
@@ -68,7 +69,7 @@ calibrate: {arm: wayptnav-reachability, quantile: 0.9, tasks: 30}
 dagger: {rounds: 1, epochs: 5}
 evaluate:
   agents: [wayptnav-reachability, wayptnav-heuristic, wayptnav-reachability-nodstb,
-           wayptnav-reachability-calibrated, expert-reachability, expert-heuristic]
+           expert-reachability, expert-heuristic]
   replan_hz: 4.0
   plot_tasks: 4
   train_tasks: 30

@@ -217,6 +217,11 @@ class TrainConfig:
     weight_decay: float = _f(1e-6, 0.0, 1.0)
     epochs: int = _f(10, 1, 100000)
     augment_prob: float = _f(0.5, 0.0, 1.0)
+    precision: str = _f(
+        "auto",
+        doc="auto | bf16 | fp32: bfloat16 autocast (weights stay float32); auto takes it where "
+        "the device runs it natively (CUDA, a CPU with AVX512-BF16 or AMX)",
+    )
     val_fraction: float = _f(0.1, 0.0, 0.9)
     split_by: str = _f("episode", doc="episode | building")
     seed: int = _f(0, 0)
@@ -358,6 +363,7 @@ CHOICES = {
     "train.heads": {"wayptnav", "e2e"},
     "train.backbone": {"small", "resnet50"},
     "train.split_by": {"episode", "building"},
+    "train.precision": {"auto", "bf16", "fp32"},
     "dagger.heads": {"wayptnav", "e2e"},
 }
 AGENT_KINDS = ("wayptnav", "e2e", "expert")  # evaluate.agents: <kind>-<expert>

@@ -248,7 +248,7 @@ def test_bad_input_is_one_clear_line(tmp_path):
     assert (
         proc.stderr.strip() == f"reachnav: error: {bad}: unknown key train.epoch "
         "(known: heads, backbone, backbone_weights, image_size, batch_size, lr, weight_decay, "
-        "epochs, augment_prob, val_fraction, split_by, seed, replicates)"
+        "epochs, augment_prob, precision, val_fraction, split_by, seed, replicates)"
     )
 
 

@@ -54,7 +54,7 @@ class TrainSpec:
     device: str = "auto"  # 'auto' | 'cpu' | 'cuda' | 'cuda:N'
     backbone_weights: str | None = None
     checkpoint_every: int = 500  # steps; a checkpoint is also written at every epoch end
-    amp: bool = True  # bfloat16 autocast on CUDA (ignored on the CPU)
+    precision: str = TrainConfig.precision  # see bf16_autocast
 
 
 class _Skip(Sampler):
@@ -169,13 +169,29 @@ def _to(batch: dict, device: str) -> dict:
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def _loss(model, batch: dict, device: str, amp: bool, aug: AugmentSpec | None, gen) -> torch.Tensor:
+def bf16_autocast(device: str, precision: str) -> bool:
+    """Whether training on device runs under bfloat16 autocast: 'bf16', or 'auto' where the
+    device has native bfloat16 (CUDA; a CPU with AVX512-BF16 or AMX, else emulated and slower)."""
+    if precision not in ("auto", "bf16", "fp32"):
+        raise ValueError(f"train.precision '{precision}': expected auto, bf16 or fp32")
+    if precision != "auto":
+        return precision == "bf16"
+    if device.startswith("cuda"):
+        return True
+    probes = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def _loss(
+    model, batch: dict, device: str, bf16: bool, aug: AugmentSpec | None, gen
+) -> torch.Tensor:
     """MSE in the normalised target space (images distorted when aug is given)."""
     core = model.module if hasattr(model, "module") else model
     image = batch["image"]
     if aug is not None:
         image = augment(image.permute(0, 3, 1, 2).float() / 255.0, aug, gen)
-    with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp and device.startswith("cuda")):
+    kind = "cuda" if device.startswith("cuda") else "cpu"
+    with torch.autocast(kind, dtype=torch.bfloat16, enabled=bf16):
         out = model(image, batch["goal"], batch["speed"])
     return torch.mean((out.float() - core.encode(batch["target"].float())) ** 2)
 
@@ -199,7 +215,14 @@ def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
             batch = _to(batch, device)
             n = batch["image"].shape[0]
             sums += torch.tensor(
-                [_loss(model, batch, device, spec.amp, None, None).item() * n, n], device=device
+                [
+                    _loss(
+                        model, batch, device, bf16_autocast(device, spec.precision), None, None
+                    ).item()
+                    * n,
+                    n,
+                ],
+                device=device,
             )
     if d.world > 1:
         dist.all_reduce(sums)
@@ -540,7 +563,8 @@ def _epoch(run: _Run, epoch: int, bar, timing: dict, halt_after: int | None) -> 
     t0 = time.perf_counter()
     for batch in loader:
         t1 = time.perf_counter()
-        loss = _loss(run.net, _to(batch, run.device), run.device, spec.amp, run.aug, run.gen)
+        bf16 = bf16_autocast(run.device, spec.precision)
+        loss = _loss(run.net, _to(batch, run.device), run.device, bf16, run.aug, run.gen)
         run.opt.zero_grad(set_to_none=True)
         loss.backward()
         run.opt.step()
@@ -619,6 +643,7 @@ def _summary(run: _Run, timing: dict, split) -> dict:
         "samples_per_s": timing["samples"] / busy if busy else None,
         "data_wait_fraction": timing["wait"] / busy if busy else None,
         "device": run.device,
+        "bf16_autocast": bf16_autocast(run.device, run.spec.precision),
         "world_size": run.d.world,
         "resumed_from": run.resumed_from,
         "backbone_weights": run.spec.backbone_weights,

@@ -70,11 +70,11 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
-    "generate": (6, "eb82f44ee236"),
-    "train": (2, "910522b07082"),
-    "evaluate": (11, "77fe28fa2392"),
-    "dagger": (2, "3d120375b9eb"),
-    "calibrate": (4, "1f1a21f66f66"),
+    "generate": (6, "07cccae70fbb"),
+    "train": (2, "d4c2403af1ce"),
+    "evaluate": (11, "9d8a20295b74"),
+    "dagger": (2, "8fd396b14a42"),
+    "calibrate": (4, "70d1eab9a2ce"),
 }
 
 

@@ -266,6 +266,7 @@ def train_spec(cfg: Config, head: str, workers: int, epochs: int | None = None):
         epochs=epochs or t.epochs,
         seed=t.seed,
         augment_prob=t.augment_prob,
+        precision=t.precision,
         num_workers=max(0, workers - 1),
         backbone_weights=t.backbone_weights or None,
     )

@@ -1,4 +1,5 @@
-"""Both heads learn the synthetic task, exact resume, exports, early errors, 2-process DDP."""
+"""Both heads learn the synthetic task, exact resume, exports, early errors, 2-process DDP,
+bfloat16 autocast."""
 
 import json
 import os
@@ -12,12 +13,19 @@ import torch.multiprocessing as mp
 from pipelines.datasets import DatasetError
 from pipelines.learning.checkpoints import last_checkpoint, load_checkpoint
 from pipelines.learning.data import shard_episodes, split_by_episode
-from pipelines.learning.models import BackboneWeightsError
-from pipelines.learning.training import TrainSpec, load_exported, train
+from pipelines.learning.models import BackboneWeightsError, ModelConfig, NavNet
+from pipelines.learning.training import TrainSpec, _loss, bf16_autocast, load_exported, train
 
 torch.set_num_threads(1)  # shared 2-core machine: one thread avoids OpenMP spin contention
 
-FAST = {"image_size": 32, "batch_size": 16, "lr": 3e-3, "augment_prob": 0.0, "seed": 0}
+FAST = {
+    "image_size": 32,
+    "batch_size": 16,
+    "lr": 3e-3,
+    "augment_prob": 0.0,
+    "seed": 0,
+    "precision": "fp32",
+}
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +58,36 @@ def test_learns_well_below_the_mean_baseline(head, shards, split, tmp_path):
         torch.zeros(2, 32, 32, 3, dtype=torch.uint8), torch.zeros(2, 2), torch.zeros(2, 2)
     )
     assert out.shape == ((2, 3) if head == "wayptnav" else (2, 5, 2))
+
+
+def test_auto_precision_takes_bfloat16_where_the_device_runs_it_natively():
+    native = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    assert bf16_autocast("cpu", "auto") == native
+    assert bf16_autocast("cuda:0", "auto") and bf16_autocast("cpu", "bf16")
+    assert not bf16_autocast("cuda", "fp32")
+    with pytest.raises(ValueError, match="train.precision 'half': expected auto, bf16 or fp32"):
+        bf16_autocast("cpu", "half")
+
+
+def test_bf16_runs_the_backbone_in_bfloat16_and_still_learns(shards, split, tmp_path):
+    paths, stats = shards
+    model = NavNet(ModelConfig(image_size=32), stats)
+    seen = []
+    model.backbone.register_forward_hook(lambda _m, _i, out: seen.append(out.dtype))
+    batch = {
+        "image": torch.zeros(4, 3, 32, 32),
+        "goal": torch.zeros(4, 2),
+        "speed": torch.zeros(4, 2),
+        "target": torch.zeros(4, 3),
+    }
+    losses = [_loss(model, batch, "cpu", bf16, None, None) for bf16 in (True, False)]
+    assert seen == [torch.bfloat16, torch.float32]
+    assert all(loss.dtype == torch.float32 for loss in losses)
+    assert all(p.dtype == torch.float32 for p in model.parameters())  # weights stay float32
+    spec = TrainSpec(head="wayptnav", epochs=8, **{**FAST, "precision": "bf16"})
+    summary = train(spec, paths, paths, stats, tmp_path, progress=False, split=split)
+    assert summary["bf16_autocast"]
+    assert summary["final_val_loss"] < 0.4 * summary["val_loss_mean_baseline"]
 
 
 def test_mean_baseline_is_the_variance_of_normalised_targets(shards, split, tmp_path):
