@@ -203,8 +203,8 @@ def run_calls(calls: list[tuple[Callable, tuple]], workers: int, desc: str, prog
 
 def side_by_side(session, calls: list[tuple], desc: str):
     """Run trainings `(fn, session, args, done)`, one per local worker, each in one thread: two
-    single-threaded trainings together step about 1.4x as many samples a second as one in two
-    threads (docs/performance.md). Those done already, and all under torchrun or a Dask
+    single-threaded trainings together step 1.2x to 1.6x as many samples a second as one in
+    two threads (docs/performance.md). Those done already, and all under torchrun or a Dask
     scheduler, run in this process; yields each closing line as it finishes."""
     for fn, s, args, _ in [c for c in calls if c[3]]:
         yield fn(s, *args)  # says it is done, without starting a worker
