@@ -210,20 +210,13 @@ def _validate(model, val_ds, spec: TrainSpec, device: str, d: _Dist) -> float:
         False,
     )
     sums = torch.zeros(2, dtype=torch.float64, device=device)
+    bf16 = bf16_autocast(device, spec.precision)
     with torch.no_grad():
         for batch in loader:
             batch = _to(batch, device)
             n = batch["image"].shape[0]
-            sums += torch.tensor(
-                [
-                    _loss(
-                        model, batch, device, bf16_autocast(device, spec.precision), None, None
-                    ).item()
-                    * n,
-                    n,
-                ],
-                device=device,
-            )
+            loss = _loss(model, batch, device, bf16, None, None).item()
+            sums += torch.tensor([loss * n, n], device=device)
     if d.world > 1:
         dist.all_reduce(sums)
     model.train()
@@ -560,10 +553,10 @@ def _epoch(run: _Run, epoch: int, bar, timing: dict, halt_after: int | None) -> 
         run.device != "cpu",
         True,
     )
+    bf16 = bf16_autocast(run.device, spec.precision)
     t0 = time.perf_counter()
     for batch in loader:
         t1 = time.perf_counter()
-        bf16 = bf16_autocast(run.device, spec.precision)
         loss = _loss(run.net, _to(batch, run.device), run.device, bf16, run.aug, run.gen)
         run.opt.zero_grad(set_to_none=True)
         loss.backward()

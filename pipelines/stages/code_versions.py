@@ -71,10 +71,10 @@ STAGE_CODE["calibrate"] = (*STAGE_CODE["dagger"], "stages/calibrate.py")
 REVIEWED = {
     "compute-values": (12, "4075a6842e3b"),
     "generate": (6, "07cccae70fbb"),
-    "train": (2, "d4c2403af1ce"),
+    "train": (2, "1f439f89cd08"),
     "evaluate": (11, "9d8a20295b74"),
-    "dagger": (2, "8fd396b14a42"),
-    "calibrate": (4, "70d1eab9a2ce"),
+    "dagger": (2, "c96b4b4d8f0c"),
+    "calibrate": (4, "0b27c690033d"),
 }
 
 
